@@ -1,0 +1,164 @@
+"""The view geometry of CONVENTIONS.md, in one place.
+
+Every part of recon that relates an image to the voxel grid (the generator's masks, `recon data
+check`, the visual hull, the lifting fuser) goes through this module, so a perspective camera can
+later be added here without touching its users.
+
+A grid is indexed ``[i, j, k] = [x, y, z]``. For an orthographic view, an image ``A[row, col]``
+and the grid are related by a permutation of axes and a flip of some of them: ``A[row, col,
+depth]`` is the grid seen from the camera, with depth 0 the slice nearest to the camera.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+import numpy as np
+
+VIEW_NAMES: tuple[str, ...] = ("front", "left", "right", "back", "top")
+
+X, Y, Z = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class OrthoView:
+    """An orthographic camera: which world axis (and sign) each image axis runs along."""
+
+    name: str
+    col_axis: int
+    col_sign: int
+    row_axis: int
+    row_sign: int
+    depth_axis: int
+    depth_sign: int  # the viewing direction along depth_axis
+
+    @property
+    def axes(self) -> tuple[int, int, int]:
+        return (self.row_axis, self.col_axis, self.depth_axis)
+
+    @property
+    def signs(self) -> tuple[int, int, int]:
+        return (self.row_sign, self.col_sign, self.depth_sign)
+
+
+# The table of CONVENTIONS.md ("The five views"); rows run top to bottom.
+VIEWS: dict[str, OrthoView] = {
+    "front": OrthoView("front", col_axis=X, col_sign=+1, row_axis=Z, row_sign=-1, depth_axis=Y, depth_sign=+1),
+    "back": OrthoView("back", col_axis=X, col_sign=-1, row_axis=Z, row_sign=-1, depth_axis=Y, depth_sign=-1),
+    "left": OrthoView("left", col_axis=Y, col_sign=-1, row_axis=Z, row_sign=-1, depth_axis=X, depth_sign=+1),
+    "right": OrthoView("right", col_axis=Y, col_sign=+1, row_axis=Z, row_sign=-1, depth_axis=X, depth_sign=-1),
+    "top": OrthoView("top", col_axis=X, col_sign=+1, row_axis=Y, row_sign=-1, depth_axis=Z, depth_sign=-1),
+}
+
+
+class ViewError(ValueError):
+    """A view name or a set of views that the geometry cannot serve."""
+
+
+def check_views(names: Iterable[str]) -> tuple[str, ...]:
+    """Validate view names: known, at least one, no duplicates. Returns them as a tuple."""
+    names = tuple(names)
+    if not names:
+        raise ViewError("no views given; expected some of: " + ", ".join(VIEW_NAMES))
+    unknown = [n for n in names if n not in VIEWS]
+    if unknown:
+        raise ViewError(f"unknown view {unknown[0]!r}; known views: {', '.join(VIEW_NAMES)}")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ViewError(f"view {dup[0]!r} is given more than once")
+    return names
+
+
+def _flip(a, dims: Sequence[int]):
+    if not dims:
+        return a
+    if isinstance(a, np.ndarray):
+        return np.flip(a, axis=tuple(dims))
+    return a.flip(dims=tuple(dims))
+
+
+def _permute(a, order: Sequence[int]):
+    if isinstance(a, np.ndarray):
+        return np.transpose(a, order)
+    return a.permute(*order)
+
+
+def grid_to_camera(volume, view: str):
+    """Reorder the last three axes of a grid ``[..., X, Y, Z]`` to ``[..., row, col, depth]``.
+
+    Works on numpy arrays and torch tensors; returns a view where possible (no copy).
+    """
+    v = VIEWS[view]
+    lead = volume.ndim - 3
+    order = list(range(lead)) + [lead + a for a in v.axes]
+    out = _permute(volume, order)
+    return _flip(out, [lead + d for d, s in enumerate(v.signs) if s < 0])
+
+
+def camera_to_grid(volume, view: str):
+    """The inverse of :func:`grid_to_camera`: ``[..., row, col, depth]`` to ``[..., X, Y, Z]``."""
+    v = VIEWS[view]
+    lead = volume.ndim - 3
+    flipped = _flip(volume, [lead + d for d, s in enumerate(v.signs) if s < 0])
+    inverse = np.argsort(v.axes)
+    return _permute(flipped, list(range(lead)) + [lead + int(a) for a in inverse])
+
+
+def project_mask(voxels: np.ndarray, view: str) -> np.ndarray:
+    """The silhouette ``[R, R]`` (bool, row 0 at the top) of a grid ``[R, R, R]`` seen from ``view``."""
+    return np.ascontiguousarray(grid_to_camera(np.asarray(voxels, dtype=bool), view).any(axis=-1))
+
+
+def extrude(mask: np.ndarray, view: str, depth: int | None = None) -> np.ndarray:
+    """The grid ``[R, R, R]`` (bool) of all voxels whose projection in ``view`` falls in ``mask``."""
+    mask = np.asarray(mask, dtype=bool)
+    rows, cols = mask.shape
+    if rows != cols:
+        raise ViewError(f"a mask to extrude must be square at the grid resolution, got {mask.shape}")
+    camera = np.broadcast_to(mask[:, :, None], (rows, cols, depth or rows))
+    return np.ascontiguousarray(camera_to_grid(camera, view))
+
+
+def resize_mask(mask: np.ndarray, resolution: int) -> np.ndarray:
+    """Resample an image mask (any dtype, nonzero = object) to ``resolution`` x ``resolution``.
+
+    A pixel of the result is set where more than half of the area it covers is object.
+    """
+    import cv2
+
+    m = (np.asarray(mask) > 0).astype(np.float32)
+    if m.shape == (resolution, resolution):
+        return m > 0.5
+    area = cv2.resize(m, (resolution, resolution), interpolation=cv2.INTER_AREA)
+    return area > 0.5
+
+
+def visual_hull(masks: dict[str, np.ndarray], resolution: int) -> np.ndarray:
+    """Intersection of the extrusions of the given masks (any image size) at ``resolution``."""
+    check_views(masks)
+    hull = np.ones((resolution,) * 3, dtype=bool)
+    for view, mask in masks.items():
+        hull &= extrude(resize_mask(mask, resolution), view)
+    return hull
+
+
+def voxel_centres(resolution: int) -> np.ndarray:
+    """World coordinates ``[R, R, R, 3]`` of the voxel centres: ``(idx + 0.5) / R - 0.5``."""
+    c = (np.arange(resolution, dtype=np.float64) + 0.5) / resolution - 0.5
+    return np.stack(np.meshgrid(c, c, c, indexing="ij"), axis=-1)
+
+
+def world_to_image(points: np.ndarray, view: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Orthographic projection of world points ``[..., 3]`` into ``view``.
+
+    Returns ``(u, v, depth)``: ``u`` along the columns and ``v`` along the rows, both in
+    ``[-1, 1]`` over the cube's extent (the convention of ``torch.nn.functional.grid_sample``
+    with ``align_corners=False``), and the depth from the camera in ``[-1, 1]`` (-1 nearest).
+    """
+    v = VIEWS[view]
+    p = np.asarray(points)
+    u = 2.0 * v.col_sign * p[..., v.col_axis]
+    r = 2.0 * v.row_sign * p[..., v.row_axis]
+    d = 2.0 * v.depth_sign * p[..., v.depth_axis]
+    return u, r, d
