@@ -58,4 +58,4 @@ def choose_threshold(sweep: Mapping[float, float]) -> float:
     if not sweep:
         raise ValueError("cannot choose a threshold from an empty sweep")
     best = max(sweep.values())
-    return min((t for t, v in sweep.items() if v == best), key=lambda t: (abs(t - 0.5), t))
+    return min((t for t, v in sweep.items() if v == best), key=lambda t: (round(abs(t - 0.5), 9), t))  # round: 0.7 - 0.5 < 0.5 - 0.3 in floats
