@@ -1,0 +1,127 @@
+"""Checkpoints that describe themselves and load anywhere.
+
+A checkpoint is a plain dict of tensors, numbers, strings, lists and dicts, so it loads with
+``torch.load(..., weights_only=True)`` (a pickle that would run code is refused, never executed)
+on a machine with no GPU. It carries the resolved pipeline, so nothing else is needed to rebuild
+the model, and the plugin versions it was made with.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import random
+import tempfile
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import torch
+
+from ..config.loader import load_pipeline_dict
+from ..config.schema import PipelineSpec
+from ..errors import CheckpointError, ReconError
+from ..model.builder import build_model
+from ..model.reconstructor import Reconstructor
+from ..registry import get_registry
+
+FORMAT = "recon-checkpoint"
+VERSION = 1
+
+
+def plugin_versions(spec: PipelineSpec) -> dict[str, str]:
+    """``{stage.name: "package version"}`` for every stage the pipeline uses."""
+    registry = get_registry()
+    return {f"{stage}.{s.type}": str(registry[stage].get(s.type).source) for _, stage, s in spec.stage_specs()}
+
+
+def rng_state() -> dict[str, Any]:
+    np_state = np.random.get_state()
+    state = {
+        "torch": torch.get_rng_state(),
+        "numpy": [np_state[0], torch.from_numpy(np_state[1].astype(np.int64)), *map(float, np_state[2:])],
+        "python": list(random.getstate()[1]) + [random.getstate()[2]],
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    name, keys, pos, has_gauss, gauss = state["numpy"]
+    np.random.set_state((name, keys.numpy().astype(np.uint32), int(pos), int(has_gauss), float(gauss)))
+    *internal, gauss_next = state["python"]
+    random.setstate((3, tuple(int(x) for x in internal), gauss_next))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def save_checkpoint(path: str | Path, *, spec: PipelineSpec, model: torch.nn.Module, **extra: Any) -> Path:
+    """Write atomically (a temporary file, then a rename), so an interruption never leaves half a file.
+
+    ``extra`` holds the training state: optimizer, scheduler, scaler, rng, epoch, metrics, threshold...
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    module = getattr(model, "module", model)  # DDP / compiled wrappers store under .module
+    payload = {
+        "format": FORMAT,
+        "version": VERSION,
+        "pipeline": spec.model_dump(mode="json"),
+        "plugins": plugin_versions(spec),
+        "model": module.state_dict(),
+        **extra,
+    }
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Load a checkpoint's dict on the CPU, refusing anything that is not a recon checkpoint."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        raise CheckpointError(
+            f"{path} is not a recon checkpoint: it holds objects that a safe load refuses (it was not "
+            f"executed): {str(e).splitlines()[0]}"
+        ) from e
+    except Exception as e:
+        raise CheckpointError(f"{path} is not a readable checkpoint: {type(e).__name__}: {e}") from e
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a recon checkpoint (no '{FORMAT}' marker)")
+    if payload.get("version", 0) > VERSION:
+        raise CheckpointError(f"{path} was written by a newer recon (checkpoint version {payload['version']})")
+    return payload
+
+
+def load_model(path: str | Path, payload: Optional[dict[str, Any]] = None) -> tuple[PipelineSpec, Reconstructor, dict[str, Any]]:
+    """Rebuild the model from a checkpoint alone: ``(spec, model in eval mode, payload)``.
+
+    Pretrained-weight settings become ``none`` (the convention for every stage's ``weights``
+    parameter): the checkpoint's own weights replace them, and no weight file is needed.
+    """
+    payload = payload or read_checkpoint(path)
+    raw = payload["pipeline"]
+    for stage in raw["model"].values():
+        if "weights" in stage["params"]:
+            stage["params"]["weights"] = "none"
+    try:
+        spec = load_pipeline_dict(raw, origin=f"the pipeline stored in {path}")
+        model = build_model(spec)
+        model.load_state_dict(payload["model"])
+    except ReconError:
+        raise
+    except RuntimeError as e:
+        raise CheckpointError(f"the weights in {path} do not fit its own pipeline: {e}") from e
+    return spec, model.eval(), payload

@@ -1,0 +1,144 @@
+"""The stage base classes every plugin derives from, and what each stage takes and gives.
+
+A stage class carries, as class attributes, its registered ``name``, a one-line ``summary``
+(shown by ``recon plugins``) and a pydantic ``Params`` model whose defaults reproduce the seed
+paper. The core validates the pipeline file's ``params`` against ``Params`` (unknown keys are
+errors) and constructs the stage as ``cls(params, ctx)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar, Iterable, NamedTuple, Optional
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict
+from torch import nn
+
+from .contracts import Feature, FeatureSpec
+
+
+class Params(BaseModel):
+    """Base of every plugin's parameters: a typo in a parameter is an error, not a default."""
+
+    model_config = ConfigDict(extra="forbid", protected_namespaces=())
+
+
+@dataclass(frozen=True)
+class BuildContext:
+    """What a stage may know when it is built: the pipeline's data section and its input."""
+
+    views: tuple[str, ...]
+    image_size: int
+    resolution: int
+    input: Optional[FeatureSpec] = None
+
+
+class Stage:
+    """Common class attributes of all stages."""
+
+    stage: ClassVar[str]
+    name: ClassVar[str]
+    summary: ClassVar[str] = ""
+    Params: ClassVar[type[Params]] = Params
+
+    @classmethod
+    def nested_stages(cls, params: dict[str, Any]) -> Iterable[tuple[tuple, str]]:
+        """Nested stage specs inside ``params``: ``(key path inside params, stage name)``.
+
+        Each names a ``{type, params}`` mapping that the core resolves through the registry
+        (as a composite loss does for its terms).
+        """
+        return ()
+
+
+class Encoder(Stage, nn.Module):
+    """Images ``[B, V, 3, H, W]`` to per-view features: pooled ``[B, V, F]`` or maps ``[B, V, C, h, w]``."""
+
+    stage = "encoder"
+    out_spec: FeatureSpec
+    # An encoder that also reads the views' silhouettes ``[B, V, H, W]`` (a visual hull, say)
+    # sets this; the reconstructor then passes ``masks=`` and refuses a batch without them.
+    uses_masks: ClassVar[bool] = False
+
+    def forward(self, images: torch.Tensor, masks: Optional[torch.Tensor] = None) -> torch.Tensor:  # pragma: no cover
+        raise NotImplementedError
+
+
+class FusionOutput(NamedTuple):
+    fused: torch.Tensor
+    weights: Optional[torch.Tensor]  # [B, V] (or [B, V, ...]) fusion weights, for inspection
+
+
+class Fuser(Stage, nn.Module):
+    """Per-view features to one: a vector ``[B, F]`` or a volume ``[B, C, D, D, D]``."""
+
+    stage = "fuser"
+    takes: ClassVar[frozenset[str]]
+    out_spec: FeatureSpec
+    # Whether the fuser serves any subset of the views it was built for, e.g. at inference.
+    any_views: ClassVar[bool] = True
+
+    def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:  # pragma: no cover
+        raise NotImplementedError
+
+
+class Decoder(Stage, nn.Module):
+    """The fused feature to occupancy logits ``[B, R, R, R]``."""
+
+    stage = "decoder"
+    takes: ClassVar[frozenset[str]]
+    resolution: int
+
+    def forward(self, fused: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class Loss(Stage, nn.Module):
+    """Logits and targets ``[B, R, R, R]`` to a scalar."""
+
+    stage = "loss"
+
+    def forward(self, logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:  # pragma: no cover
+        raise NotImplementedError
+
+    def breakdown(self, logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The total and its terms (for logs); a composite reports each term."""
+        total = self(logits, target)
+        return total, {self.name: total.detach()}
+
+
+class PostProcessor(Stage):
+    """One step of the post-processing chain, on a batch of numpy grids ``[B, R, R, R]``.
+
+    ``takes``/``gives`` are ``"probabilities"`` (float in [0, 1]) or ``"occupancy"`` (bool).
+    """
+
+    stage = "postproc"
+    takes: ClassVar[str]
+    gives: ClassVar[str]
+
+    def __init__(self, params: Params, ctx: BuildContext):
+        self.params = params
+        self.ctx = ctx
+
+    def __call__(self, grids: np.ndarray, threshold: float) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{self.name}({self.params!r})"
+
+
+STAGE_BASES: dict[str, type[Stage]] = {
+    "encoder": Encoder,
+    "fuser": Fuser,
+    "decoder": Decoder,
+    "loss": Loss,
+    "postproc": PostProcessor,
+}
+
+__all__ = [
+    "BuildContext", "Decoder", "Encoder", "Feature", "FeatureSpec", "FusionOutput", "Fuser", "Loss",
+    "Params", "PostProcessor", "STAGE_BASES", "Stage",
+]
