@@ -140,7 +140,7 @@ def test_export_reloads_with_the_same_closed_surface(tmp_path, suffix):
     path = tmp_path / f"mesh{suffix}"
     export_mesh(path, v, f)
     v2, f2 = READERS[suffix](path)
-    assert len(f2) == len(f) == 2 * 14  # 4 voxels, 3 pairs of shared faces hidden: 24 - 6 + ...
+    assert len(f2) == len(f) == 2 * (4 * 6 - 2 * 3)  # an L of 4 voxels: 3 touching pairs hide 6 faces
     assert_closed_genus0_outward(v2, f2, volume=voxels.sum() / 8**3)
     assert np.array_equal(np.sort(v2[f2].reshape(-1, 3), axis=0), np.sort(v[f].reshape(-1, 3), axis=0))
 
