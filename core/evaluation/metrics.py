@@ -27,8 +27,8 @@ Definitions
 - **F-Score@tau** (Tatarchenko et al. 2019), ``tau = 0.01`` of the cube's side by default:
   precision = fraction of predicted surface points within ``tau`` (``<=``) of a ground-truth
   point, recall the converse, ``F = 2PR / (P + R)``, 0 when ``P + R = 0``. Exactly one grid empty:
-  0; both empty: 1. Note that face centres of different faces are at least ``sqrt(0.5)``
-  voxels apart, so below 128^3 the 1% threshold counts only coincident faces.
+  0; both empty: 1. Face centres of different faces are at least ``sqrt(0.5)`` voxels apart,
+  so for ``R <= 70`` (32^3, 64^3) the 1% threshold counts only coincident faces.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ CLASSES: tuple[str, str] = ("empty", "occupied")
 
 FSCORE_TAU = 0.01
 
-# Distances between face centres are exact multiples of sqrt(k)/2 voxels; this slack keeps a
+# Distances between face centres are sqrt(k)/2 voxels for integers k; this slack keeps a
 # threshold that equals such a distance (tau = 1/R, say) on the inclusive side after rounding.
 _TIE_SLACK_VOXELS = 1e-9
 
@@ -126,7 +126,7 @@ def _confusion_from_counts(tp: int, n_pred: int, n_gt: int, total: int) -> np.nd
 
 
 def _ratio(num: float, den: float) -> float:
-    return float(num) / den if den else 0.0
+    return float(num) / float(den) if den else 0.0
 
 
 def classification_scores(confusion) -> dict[str, Any]:
