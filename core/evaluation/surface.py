@@ -59,7 +59,7 @@ def face_centres_voxel_units(voxels) -> np.ndarray:
     """Centres of the exposed faces, float64 ``[F, 3]``, in voxel units from the grid's corner.
 
     Voxel ``(i, j, k)`` spans ``[i, i+1] x [j, j+1] x [k, k+1]`` in these units; the values are
-    multiples of 0.5, exact in floating point, so distances between them carry no rounding.
+    multiples of 0.5, exact in floating point, so faces that coincide compare exactly equal.
     """
     index, axis, sign = exposed_faces(voxels)
     centres = index + 0.5
