@@ -1,0 +1,312 @@
+"""Reconstruction from a person's own images: the :class:`ReconstructionPipeline`.
+
+>>> pipe = ReconstructionPipeline.from_checkpoint("runs/best.pt")
+>>> rec = pipe.reconstruct({"front": "front.png", "left": "left.jpg", "top": "top.png"})
+>>> rec.occupancy.shape, rec.weights
+
+Everything comes from the checkpoint: the model, its views, its image size, the post-processing
+chain and the threshold chosen on validation, so a reconstruction is binarised exactly as
+``recon evaluate`` binarises the test split. The model is loaded once per pipeline object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
+
+import numpy as np
+import torch
+
+from .data import layout
+from .engine.checkpoint import load_model, read_checkpoint
+from .errors import DataError, ShapeError
+from .geometry import VIEW_NAMES
+from .model.builder import build_postproc
+from .outputs.images import Aspect, ImageSource, LoadedImage, fit_square, normalise, read_image
+
+ViewsLike = Union[Mapping[str, ImageSource], Sequence[ImageSource]]
+
+
+@dataclass
+class Prepared:
+    """One sample's views, preprocessed as in training: what the model receives."""
+
+    name: str
+    views: tuple[str, ...]
+    images: dict[str, LoadedImage]  # uint8 RGB at the model's image size, with notes on what was done
+    tensor: torch.Tensor  # [V, 3, H, W], ImageNet-normalised
+
+
+@dataclass
+class Reconstruction:
+    """A reconstructed sample: ``occupancy`` bool and ``probabilities`` float32 ``[R, R, R]`` ([x, y, z])."""
+
+    name: str
+    views: tuple[str, ...]
+    probabilities: np.ndarray
+    occupancy: np.ndarray
+    weights: Optional[dict[str, float]]  # the fuser's weight per view (None for a fuser without weights)
+    threshold: float
+    images: dict[str, LoadedImage] = field(repr=False, default_factory=dict)
+
+    @property
+    def notes(self) -> dict[str, list[str]]:
+        """Per view, what preprocessing changed (greyscale, alpha, aspect, resize)."""
+        return {v: self.images[v].notes for v in self.views}
+
+
+def declared_threshold(spec, payload: Mapping) -> float:
+    """The threshold chosen on validation and stored at training, else the pipeline's numeric one, else 0.5."""
+    if isinstance(payload.get("threshold"), (int, float)):
+        return float(payload["threshold"])
+    return float(spec.eval.threshold) if isinstance(spec.eval.threshold, (int, float)) else 0.5
+
+
+class ReconstructionPipeline:
+    """Images of an object's views to a voxel grid, with the checkpoint's own preprocessing and post-processing."""
+
+    def __init__(self, spec, model, threshold: float, *, aspect: Aspect = "pad", source: str = "<model>"):
+        if model.encoder.uses_masks:
+            raise ShapeError(
+                f"the model in {source} has encoder {model.encoder.name!r}, which reads the views' silhouettes; "
+                "reconstruction from images alone needs an encoder that reads images only"
+            )
+        self.spec, self.model, self.threshold, self.aspect, self.source = spec, model.eval(), threshold, aspect, source
+        self.postproc = build_postproc(spec)
+        self.image_size = spec.data.image_size
+        self.trained_views = tuple(spec.data.views)
+        self.device = next(model.parameters()).device
+
+    @classmethod
+    def from_checkpoint(cls, path: Union[str, Path], *, threshold: Optional[float] = None, aspect: Aspect = "pad",
+                        device: Union[str, torch.device] = "cpu") -> "ReconstructionPipeline":
+        payload = read_checkpoint(path)
+        spec, model, payload = load_model(path, payload)
+        chosen = declared_threshold(spec, payload) if threshold is None else float(threshold)
+        return cls(spec, model.to(device), chosen, aspect=aspect, source=str(path))
+
+    # Inputs ----------------------------------------------------------------------------------
+
+    def named_views(self, views: ViewsLike, where: str = "the views") -> dict[str, ImageSource]:
+        """A mapping view name -> source, from a mapping or from a list in the trained order."""
+        if isinstance(views, Mapping):
+            unknown = [v for v in views if v not in VIEW_NAMES]
+            if unknown:
+                raise DataError(f"{where}: unknown view {unknown[0]!r}; known views: {', '.join(VIEW_NAMES)}")
+            return dict(views)
+        views = list(views)
+        if len(views) != len(self.trained_views):
+            raise DataError(
+                f"{where}: {len(views)} images given in order, but the model was trained on "
+                f"{len(self.trained_views)} views ({', '.join(self.trained_views)}); give them all in that "
+                "order, or name them (front.png, left.png, ...) to give fewer"
+            )
+        return dict(zip(self.trained_views, views))
+
+    def prepare(self, views: ViewsLike, name: str = "sample") -> Prepared:
+        """Read, check and preprocess one sample's views; the view set is checked against the fuser."""
+        named = self.named_views(views, where=name)
+        # The trained order first (a fixed-view fuser needs it), then any others in the conventions' order.
+        extra = tuple(v for v in VIEW_NAMES if v in named and v not in self.trained_views)
+        order = tuple(v for v in self.trained_views if v in named) + extra
+        try:
+            self.model.check_views(order)
+        except ShapeError as e:
+            missing = [v for v in self.trained_views if v not in named]
+            detail = f"missing view(s) {', '.join(missing)}" if missing else f"views {', '.join(order)}"
+            raise ShapeError(f"{name}: {detail} for the model in {self.source}: {e}") from e
+        images = {}
+        for view in order:
+            src = named[view]
+            where = f"{name}: view {view!r}" if isinstance(src, (bytes, np.ndarray)) else None
+            images[view] = fit_square(read_image(src, where), self.image_size, self.aspect)
+        tensor = torch.from_numpy(normalise(np.stack([images[v].rgb for v in order])))
+        return Prepared(name, order, images, tensor)
+
+    # The model -------------------------------------------------------------------------------
+
+    @torch.inference_mode()
+    def run(self, tensor: torch.Tensor, views: Sequence[str]) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
+        """A batch ``[B, V, 3, H, W]`` to (probabilities, occupancy, weights ``[B, V]`` or None)."""
+        out = self.model(tensor.to(self.device), tuple(views))
+        probs = torch.sigmoid(out.logits.float()).cpu().numpy()
+        occupancy = self.postproc(probs, self.threshold)
+        weights = None if out.weights is None else out.weights.float().cpu().numpy()
+        return probs, occupancy, weights
+
+    def _reconstructions(self, batch: list[Prepared]) -> list[Reconstruction]:
+        views = batch[0].views
+        probs, occupancy, weights = self.run(torch.stack([p.tensor for p in batch]), views)
+        out = []
+        for i, p in enumerate(batch):
+            w = None if weights is None else {v: float(x) for v, x in zip(views, weights[i].reshape(len(views), -1).mean(1))}
+            out.append(Reconstruction(p.name, views, probs[i], occupancy[i], w, self.threshold, p.images))
+        return out
+
+    def reconstruct(self, views: ViewsLike, name: str = "sample") -> Reconstruction:
+        """One sample: views as a mapping name -> path/bytes/array, or a list in the trained order."""
+        return self._reconstructions([self.prepare(views, name)])[0]
+
+    def reconstruct_many(self, samples: Iterable[tuple[str, ViewsLike]], batch_size: int = 8,
+                         on_batch: Optional[Callable[[int], None]] = None) -> Iterator[Reconstruction]:
+        """Many samples ``(name, views)``, batched through the model; samples with the same views
+        share a batch. ``on_batch(n)`` is called after each batch of ``n`` (a progress bar)."""
+        pending: list[Prepared] = []
+        for name, views in samples:
+            prepared = self.prepare(views, name)
+            if pending and (prepared.views != pending[0].views or len(pending) == batch_size):
+                yield from self._flush(pending, on_batch)
+                pending = []
+            pending.append(prepared)
+        if pending:
+            yield from self._flush(pending, on_batch)
+
+    def _flush(self, batch: list[Prepared], on_batch) -> list[Reconstruction]:
+        out = self._reconstructions(batch)
+        if on_batch:
+            on_batch(len(batch))
+        return out
+
+
+# Finding views on disk -------------------------------------------------------------------------
+
+def views_in_folder(folder: Path) -> dict[str, Path]:
+    """The view images of a folder, named by file stem (``front.png``, ``Top.JPG``); other files are ignored."""
+    found: dict[str, Path] = {}
+    for path in sorted(folder.iterdir()):
+        view = path.stem.lower()
+        if path.is_file() and view in VIEW_NAMES:
+            if view in found:
+                raise DataError(f"duplicate view name {view!r} in {folder}: {found[view].name} and {path.name}; keep one")
+            found[view] = path
+    return found
+
+
+def views_from_files(files: Sequence[Union[str, Path]]) -> Union[dict[str, Path], list[Path]]:
+    """Files named by view (``front.*``, ...) as a mapping; otherwise a list, to be taken in the trained order."""
+    paths = [Path(f) for f in files]
+    if not all(p.stem.lower() in VIEW_NAMES for p in paths):
+        return paths
+    named: dict[str, Path] = {}
+    for p in paths:
+        view = p.stem.lower()
+        if view in named:
+            raise DataError(f"duplicate view name {view!r}: {named[view]} and {p}; give each view once")
+        named[view] = p
+    return named
+
+
+def samples_in(root: Union[str, Path]) -> list[tuple[str, dict[str, Path]]]:
+    """The samples under ``root``: the root itself when it holds view images, else the dataset
+    layout's ``samples/<id>/``, else every subfolder holding view images."""
+    root = Path(root)
+    if not root.is_dir():
+        raise DataError(f"{root} is not a folder; expected one holding front.png, left.png, ... or sample folders")
+    own = views_in_folder(root)
+    if own:
+        return [(root.name, own)]
+    parent = root / layout.SAMPLES if (root / layout.SAMPLES).is_dir() else root
+    samples = [(d.name, views_in_folder(d)) for d in sorted(parent.iterdir()) if d.is_dir() and not d.name.startswith(".")]
+    samples = [(name, views) for name, views in samples if views]
+    if not samples:
+        raise DataError(
+            f"{root} holds no view images: expected files named by view ({', '.join(VIEW_NAMES)}, any image "
+            "extension) in it, in its subfolders, or in samples/<id>/ as in a dataset"
+        )
+    return samples
+
+
+# The benchmark ---------------------------------------------------------------------------------
+
+def _timed(fn: Callable[[], object], repeats: int) -> float:
+    """The median wall time of ``fn`` in seconds, after one warm-up call."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def _synthetic_sample(pipe: ReconstructionPipeline, folder: Path) -> dict[str, Path]:
+    from .data.generator import Settings, generate_sample
+
+    spec = pipe.spec.data
+    settings = Settings(spec.seed, spec.resolution, spec.image_size, pipe.trained_views, tuple(spec.kinds),
+                        spec.pose, 16, "exact")
+    sample = generate_sample(settings, 0)
+    layout.write_sample(folder, sample)
+    return views_in_folder(folder / layout.SAMPLES / sample.id)
+
+
+def benchmark(checkpoint: Union[str, Path], views_dir: Optional[Path] = None, repeats: int = 5,
+              batch: int = 8, formats: Sequence[str] = ("npy", "binvox", "obj", "html")) -> dict[str, float]:
+    """End-to-end time of one 5-view sample (decode, preprocess, model, post-process, write)
+    against the bare encoder on the same tensors, and batch throughput; all in this process."""
+    from .outputs.export import write_outputs
+
+    pipe = ReconstructionPipeline.from_checkpoint(checkpoint)
+    with tempfile.TemporaryDirectory(prefix="recon-bench-") as tmp:
+        views = samples_in(views_dir)[0][1] if views_dir else _synthetic_sample(pipe, Path(tmp) / "data")
+        out = Path(tmp) / "out"
+        prepared = pipe.prepare(views)
+        images = prepared.tensor[None]
+
+        def end_to_end():
+            write_outputs(pipe.reconstruct(views), out, formats)
+
+        def encoder():
+            with torch.inference_mode():
+                pipe.model.encoder(images)
+
+        def model_only():
+            pipe.run(images, prepared.views)
+
+        stacked = torch.stack([prepared.tensor] * batch)
+        figures = {
+            "end_to_end_s": _timed(end_to_end, repeats),
+            "model_and_postproc_s": _timed(model_only, repeats),
+            "encoder_s": _timed(encoder, repeats),
+            "batch_per_sample_s": _timed(lambda: pipe.run(stacked, prepared.views), repeats) / batch,
+        }
+        many = [("s%d" % i, views) for i in range(batch)]
+        figures["batch_pipeline_per_sample_s"] = _timed(lambda: list(pipe.reconstruct_many(many, batch)), repeats) / batch
+    return figures
+
+
+def _print_benchmark(figures: dict[str, float], checkpoint, batch: int, formats: Sequence[str]) -> None:
+    enc = figures["encoder_s"]
+    print(f"checkpoint {checkpoint}, torch threads {torch.get_num_threads()}, batch {batch}, writing {','.join(formats)}")
+    rows = [
+        ("end to end, one sample (decode, preprocess, model, postproc, write)", figures["end_to_end_s"]),
+        ("model + postproc, one sample", figures["model_and_postproc_s"]),
+        ("bare encoder, same 5 images", enc),
+        (f"model + postproc per sample, batch of {batch}", figures["batch_per_sample_s"]),
+        (f"reconstruct_many per sample, batch of {batch} (no writing)", figures["batch_pipeline_per_sample_s"]),
+    ]
+    for label, seconds in rows:
+        print(f"  {label:<72} {seconds * 1e3:9.1f} ms   {seconds / enc:6.2f} x encoder")
+    print(f"  batch throughput: {1.0 / figures['batch_pipeline_per_sample_s']:.1f} samples/s "
+          f"(one at a time: {1.0 / figures['end_to_end_s']:.1f} samples/s end to end)")
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m recon.core.reconstruct", description="benchmark reconstruction")
+    parser.add_argument("--bench", metavar="CKPT", required=True, help="checkpoint to benchmark")
+    parser.add_argument("--views-dir", type=Path, help="a sample folder (default: one synthetic sample)")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--batch", type=int, default=8)
+    args = parser.parse_args(argv)
+    formats = ("npy", "binvox", "obj", "html")
+    _print_benchmark(benchmark(args.bench, args.views_dir, args.repeats, args.batch, formats), args.bench, args.batch, formats)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,88 @@
+"""``recon reconstruct`` and ``recon serve``: thin, over :mod:`.reconstruct`, :mod:`.outputs.export` and :mod:`.serve`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from rich.console import Console
+from rich.markup import escape
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from .outputs.export import FORMATS, parse_formats, write_outputs
+
+console = Console()
+
+
+def _describe(rec, out: Path, files) -> None:
+    console.print(f"[bold]{escape(rec.name)}[/bold]: {int(rec.occupancy.sum())} of {rec.occupancy.size} voxels "
+                  f"occupied at p >= {rec.threshold:g} -> {escape(str(out))}")
+    for view in rec.views:
+        weight = "" if rec.weights is None else f"weight {rec.weights[view]:.3f}  "
+        notes = "; ".join(rec.images[view].notes) or "used as given"
+        console.print(f"  {view:<6} {weight}[dim]{escape(notes)}[/dim]", highlight=False)
+    console.print(f"  [dim]wrote {', '.join(files)}[/dim]", highlight=False)
+
+
+def _reconstruct(args: argparse.Namespace) -> int:
+    from .reconstruct import ReconstructionPipeline, samples_in, views_from_files
+
+    formats = parse_formats(args.format)
+    pipe = ReconstructionPipeline.from_checkpoint(args.checkpoint, threshold=args.threshold, aspect=args.aspect)
+    console.print(f"[dim]model from {escape(str(args.checkpoint))}: views {', '.join(pipe.trained_views)}, "
+                  f"{pipe.image_size} px, {pipe.model.resolution}^3, postproc {pipe.postproc!r}, "
+                  f"threshold {pipe.threshold:g}[/dim]", highlight=False)
+    if args.views:
+        samples = [("sample", views_from_files(args.views))]
+    else:
+        samples = samples_in(args.views_dir)
+    single = len(samples) == 1
+    columns = (TextColumn("reconstructing"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    index = {}
+    with Progress(*columns, console=console, disable=single) as progress:
+        task = progress.add_task("reconstruct", total=len(samples))
+        for rec in pipe.reconstruct_many(samples, args.batch_size, on_batch=lambda n: progress.advance(task, n)):
+            out = args.out if single else args.out / rec.name
+            files = write_outputs(rec, out, formats, mesh=args.mesh)
+            index[rec.name] = {"folder": str(out), "fusion_weights": rec.weights}
+            if single or args.verbose:
+                _describe(rec, out, files)
+    if not single:
+        (args.out / "index.json").write_text(json.dumps(index, indent=2) + "\n")
+        console.print(f"{len(samples)} samples reconstructed into {escape(str(args.out))} (index.json lists them)")
+    return 0
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from .serve import serve
+
+    serve(args.checkpoint, host=args.host, port=args.port, out_dir=args.out)
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("reconstruct", help="reconstruct a voxel grid from your own images of the views")
+    p.add_argument("--checkpoint", required=True, type=Path, help="a checkpoint written by `recon train`")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--views", nargs="+", metavar="IMAGE",
+                     help="images named by view (front.png, left.jpg, ...) or all views in the model's order")
+    src.add_argument("--views-dir", type=Path, metavar="DIR",
+                     help="a folder of view images, of sample folders, or a dataset (samples/<id>/)")
+    p.add_argument("--out", required=True, type=Path, help="output folder (one subfolder per sample in batch mode)")
+    p.add_argument("--format", default=",".join(FORMATS), help=f"comma-separated: {', '.join(FORMATS)} or all")
+    p.add_argument("--threshold", type=float, help="binarise at p >= T (default: the checkpoint's declared threshold)")
+    p.add_argument("--mesh", choices=["blocky", "smooth"], default="blocky",
+                   help="blocky: exposed voxel faces; smooth: marching cubes")
+    p.add_argument("--aspect", choices=["pad", "crop"], default="pad",
+                   help="non-square images: pad on their border colour (default) or centre-crop")
+    p.add_argument("--batch-size", type=int, default=8, help="samples per forward pass in batch mode")
+    p.add_argument("-v", "--verbose", action="store_true", help="describe every sample in batch mode")
+    p.set_defaults(func=_reconstruct)
+
+    p = subparsers.add_parser("serve", help="a local web page: drop five images, see and download the reconstruction")
+    p.add_argument("--checkpoint", required=True, type=Path)
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default: this machine only)")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--out", type=Path, help="the server's output folder (default: a new temporary folder)")
+    p.set_defaults(func=_serve)
