@@ -29,7 +29,8 @@ from .geometry import VIEW_NAMES
 from .model.builder import build_postproc
 from .outputs.images import Aspect, ImageSource, LoadedImage, fit_square, normalise, read_image
 
-ViewsLike = Union[Mapping[str, ImageSource], Sequence[ImageSource]]
+ViewSource = Union[ImageSource, LoadedImage]
+ViewsLike = Union[Mapping[str, ViewSource], Sequence[ViewSource]]
 
 
 @dataclass
@@ -92,7 +93,7 @@ class ReconstructionPipeline:
 
     # Inputs ----------------------------------------------------------------------------------
 
-    def named_views(self, views: ViewsLike, where: str = "the views") -> dict[str, ImageSource]:
+    def named_views(self, views: ViewsLike, where: str = "the views") -> dict[str, ViewSource]:
         """A mapping view name -> source, from a mapping or from a list in the trained order."""
         if isinstance(views, Mapping):
             unknown = [v for v in views if v not in VIEW_NAMES]
@@ -123,8 +124,10 @@ class ReconstructionPipeline:
         images = {}
         for view in order:
             src = named[view]
-            where = f"{name}: view {view!r}" if isinstance(src, (bytes, np.ndarray)) else None
-            images[view] = fit_square(read_image(src, where), self.image_size, self.aspect)
+            if not isinstance(src, LoadedImage):  # a caller (the server) may have read it already
+                where = f"{name}: view {view!r}" if isinstance(src, (bytes, np.ndarray)) else None
+                src = read_image(src, where)
+            images[view] = fit_square(src, self.image_size, self.aspect)
         tensor = torch.from_numpy(normalise(np.stack([images[v].rgb for v in order])))
         return Prepared(name, order, images, tensor)
 
