@@ -162,3 +162,15 @@ def world_to_image(points: np.ndarray, view: str) -> tuple[np.ndarray, np.ndarra
     r = 2.0 * v.row_sign * p[..., v.row_axis]
     d = 2.0 * v.depth_sign * p[..., v.depth_axis]
     return u, r, d
+
+
+def sampling_grid(view: str, resolution: int) -> np.ndarray:
+    """Where each voxel centre of an ``R^3`` grid falls in ``view``'s image: ``[R, R, R, 2]``.
+
+    The last axis is ``(u, v)`` (column, row) as ``torch.nn.functional.grid_sample`` reads it
+    with ``align_corners=False``, so a map of any size is sampled in the right place; at a map of
+    ``R x R`` pixels and a power-of-two ``R`` the points are exactly the pixel centres. A
+    perspective camera changes only this function: its ``(u, v)`` then varies along depth.
+    """
+    u, v, _ = world_to_image(voxel_centres(resolution), view)
+    return np.stack([u, v], axis=-1)

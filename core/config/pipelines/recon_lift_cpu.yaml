@@ -1,0 +1,25 @@
+# recon_lift at 2-core CPU size: 64 px views, a 3-level U-Net, lifting at 32^3 and a 3D U-Net
+# whose last layer predicts each voxel's 8 children, so the 64^3 output costs no 64^3 convolutions.
+# The lifted statistics go to the decoder unprojected: its first convolution mixes them anyway.
+base: recon_lift
+description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
+data:
+  image_size: 64
+model:
+  encoder:
+    type: unet2d
+    params: {channels: [8, 16, 32], stride: 2, out_channels: 8}
+  fuser:
+    type: lift
+    params: {resolution: 32, fusion: [mean, max], channels: null}
+  decoder:
+    type: unet3d
+    params: {resolution: 64, channels: [8, 16, 32], upsample: shuffle}
+train:
+  epochs: 10
+  batch_size: 8
+  accumulation_steps: 1
+  lr: 0.001
+  amp: false
+  early_stopping_patience: 4
+  device: cpu

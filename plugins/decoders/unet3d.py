@@ -1,0 +1,90 @@
+"""A small 3D U-Net from a lifted volume to occupancy logits, upsampling a coarse lifted grid.
+
+The U-Net works at the lifted grid's side D; the last step reaches the output side R = D * f
+either by predicting the f^3 child voxels of each voxel at once (``shuffle``: cheap, the CPU
+default) or by trilinear upsampling and convolving at each doubling (``trilinear``: smoother).
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Optional
+
+import torch
+import torch.nn.functional as F
+from pydantic import Field
+from torch import nn
+
+from recon.core import BuildContext, Conv3d, Decoder, Params, PipelineError, hookimpl
+
+
+class UNet3dParams(Params):
+    resolution: Optional[Literal[16, 32, 64, 128]] = Field(None, description="output grid; default: data.resolution")
+    channels: list[int] = Field(default_factory=lambda: [32, 64, 128], min_length=1,
+                                description="channels per level; level l works at side D / 2^l")
+    upsample: Literal["shuffle", "trilinear"] = Field("shuffle", description="how the lifted side D reaches R")
+    head_channels: int = Field(8, ge=1, description="channels of each trilinear doubling")
+    batch_norm: bool = True
+
+
+def _block(cin: int, cout: int, batch_norm: bool, stride: int = 1) -> nn.Sequential:
+    layers: list[nn.Module] = [Conv3d(cin, cout, 3, stride=stride, padding=1, bias=not batch_norm)]
+    layers += [nn.BatchNorm3d(cout)] if batch_norm else []
+    return nn.Sequential(*layers, nn.ReLU(inplace=True))
+
+
+def _shuffle(x: torch.Tensor, f: int) -> torch.Tensor:
+    """``[B, f^3, D, D, D]`` (the children of each voxel, as channels) to ``[B, fD, fD, fD]``."""
+    b, _, d = x.shape[:3]
+    x = x.view(b, f, f, f, d, d, d).permute(0, 4, 1, 5, 2, 6, 3)
+    return x.reshape(b, f * d, f * d, f * d)
+
+
+class UNet3dDecoder(Decoder):
+    name = "unet3d"
+    summary = "small 3D U-Net with skips on a lifted volume; shuffle or trilinear upsampling to R"
+    Params = UNet3dParams
+    takes = frozenset({"volume"})
+
+    def __init__(self, params: UNet3dParams, ctx: BuildContext):
+        super().__init__()
+        self.resolution = params.resolution or ctx.resolution
+        d = ctx.input.size[0]
+        ch, bn = params.channels, params.batch_norm
+        factor = self.resolution // d
+        if factor * d != self.resolution or factor & (factor - 1):
+            raise PipelineError(
+                f"decoder 'unet3d': the lifted side {d} must be the resolution {self.resolution} divided by a power of two"
+            )
+        if d % 2 ** (len(ch) - 1):
+            raise PipelineError(f"decoder 'unet3d': {len(ch)} levels need a lifted side divisible by {2 ** (len(ch) - 1)}, got {d}")
+        self.factor, self.upsample = factor, params.upsample
+        self.down = nn.ModuleList(
+            [_block(ctx.input.channels, ch[0], bn)] + [_block(cin, cout, bn, stride=2) for cin, cout in zip(ch[:-1], ch[1:])]
+        )
+        self.up = nn.ModuleList(_block(ch[level + 1] + ch[level], ch[level], bn) for level in reversed(range(len(ch) - 1)))
+        if params.upsample == "shuffle":
+            # The last block has already mixed each voxel's neighbours in; its children are read
+            # from its own features.
+            self.head = Conv3d(ch[0], factor**3, 1)
+        else:
+            doublings = factor.bit_length() - 1
+            widths = [ch[0]] + [params.head_channels] * doublings
+            self.head = nn.Sequential(
+                *(m for cin, cout in zip(widths[:-1], widths[1:]) for m in (nn.Upsample(scale_factor=2, mode="trilinear"), _block(cin, cout, bn))),
+                Conv3d(widths[-1], 1, 3, padding=1),
+            )
+
+    def forward(self, fused: torch.Tensor) -> torch.Tensor:
+        x, skips = fused, []
+        for block in self.down:
+            x = block(x)
+            skips.append(x)
+        for block, skip in zip(self.up, reversed(skips[:-1])):
+            x = block(torch.cat([F.interpolate(x, scale_factor=2, mode="trilinear"), skip], dim=1))
+        x = self.head(x)
+        return _shuffle(x, self.factor) if self.upsample == "shuffle" else x.squeeze(1)
+
+
+@hookimpl
+def recon_stages():
+    return [UNet3dDecoder]

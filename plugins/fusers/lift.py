@@ -1,0 +1,88 @@
+"""Camera-aware lifting: each view's feature map is extruded along its viewing axis into a voxel
+grid, and the views are fused per voxel.
+
+Each voxel samples each view's map where its centre projects (``grid_sample`` at the points of
+``recon.core.geometry.sampling_grid``), so the map and the grid may have any sizes, and the only
+geometry is the geometry module's: a perspective camera changes nothing here.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Optional
+
+import torch
+import torch.nn.functional as F
+from pydantic import Field
+from torch import nn
+
+from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, hookimpl
+from recon.core.geometry import VIEW_NAMES, sampling_grid
+
+Statistic = Literal["mean", "max", "min", "attention"]
+
+
+class LiftParams(Params):
+    resolution: Optional[int] = Field(None, ge=2, description="side R' of the lifted grid; default: data.resolution")
+    fusion: list[Statistic] = Field(
+        default_factory=lambda: ["mean", "max"], min_length=1,
+        description="per-voxel statistics over views, concatenated; attention: learned per-voxel softmax over views",
+    )
+    channels: Optional[int] = Field(None, ge=1, description="1x1x1 projection of the statistics to C'; none: keep them")
+    sampling: Literal["bilinear", "nearest"] = "bilinear"
+
+
+class LiftFuser(Fuser):
+    name = "lift"
+    summary = "extrudes each view's map along its camera axis (grid_sample), fuses per voxel over any views"
+    Params = LiftParams
+    takes = frozenset({"spatial"})
+
+    def __init__(self, params: LiftParams, ctx: BuildContext):
+        super().__init__()
+        self.resolution = params.resolution or ctx.resolution
+        self.fusion = tuple(params.fusion)
+        self.sampling = params.sampling
+        c = ctx.input.channels
+        r = self.resolution
+        # One sampling grid per known view, [V_all, R, R*R, 2]: grid_sample takes 2D output grids,
+        # so the voxels [x, y, z] are laid out as rows x and columns (y, z). Not saved with the weights.
+        grids = [torch.from_numpy(sampling_grid(v, r)).float().reshape(r, r * r, 2) for v in VIEW_NAMES]
+        self.register_buffer("grids", torch.stack(grids), persistent=False)
+        self.score = Conv3d(c, 1, 1) if "attention" in self.fusion else None
+        stacked = c * len(self.fusion)
+        self.project = Conv3d(stacked, params.channels, 1) if params.channels else None
+        self.out_spec = FeatureSpec("volume", params.channels or stacked, (r,))
+
+    def lift(self, features: torch.Tensor, views: tuple[str, ...]) -> torch.Tensor:
+        """Per-view maps ``[B, V, C, h, w]`` to per-view volumes ``[B, V, C, R', R', R']``."""
+        b, v, c, h, w = features.shape
+        r = self.resolution
+        grids = self.grids[[VIEW_NAMES.index(name) for name in views]]
+        # The views become grid_sample's batch (each its own grid), the samples its channels.
+        maps = features.transpose(0, 1).reshape(v, b * c, h, w)
+        sampled = F.grid_sample(maps, grids.to(maps.dtype), mode=self.sampling, padding_mode="border", align_corners=False)
+        return sampled.reshape(v, b, c, r, r, r).transpose(0, 1)
+
+    def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:
+        volumes = self.lift(features, views)
+        stats, weights = [], None
+        for statistic in self.fusion:
+            if statistic == "mean":
+                stats.append(volumes.mean(dim=1))
+            elif statistic == "max":
+                stats.append(volumes.amax(dim=1))
+            elif statistic == "min":
+                stats.append(volumes.amin(dim=1))
+            else:
+                weights = self.score(volumes.flatten(0, 1)).unflatten(0, volumes.shape[:2]).softmax(dim=1)
+                stats.append((volumes * weights).sum(dim=1))
+                weights = weights.squeeze(2)  # [B, V, R', R', R']
+        fused = torch.cat(stats, dim=1) if len(stats) > 1 else stats[0]
+        if self.project is not None:
+            fused = self.project(fused)
+        return FusionOutput(fused, weights)
+
+
+@hookimpl
+def recon_stages():
+    return [LiftFuser]
