@@ -45,10 +45,15 @@ def read_pipeline_file(path: Path) -> dict[str, Any]:
 
 
 def _merge(base: dict, top: dict) -> dict:
-    """Deep-merge ``top`` over ``base``; lists and scalars in ``top`` replace those in ``base``."""
+    """Deep-merge ``top`` over ``base``; lists and scalars in ``top`` replace those in ``base``.
+
+    A stage given another ``type`` replaces the base's stage whole: its params belong to the old type.
+    """
     out = copy.deepcopy(base)
     for key, value in top.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
+        old = out.get(key)
+        retyped = isinstance(value, dict) and isinstance(old, dict) and value.get("type", old.get("type")) != old.get("type")
+        if isinstance(value, dict) and isinstance(old, dict) and not retyped:
             out[key] = _merge(out[key], value)
         else:
             out[key] = copy.deepcopy(value)
@@ -107,6 +112,8 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> dict[str, 
                 else:
                     node = node[int(part)]
             elif isinstance(node, dict):
+                if last and part == "type" and node.get("type", value) != value:
+                    node["params"] = {}  # the old params belong to the old type; set new ones after
                 if last:
                     node[part] = value
                 else:

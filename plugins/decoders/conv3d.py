@@ -14,7 +14,7 @@ from recon.core import BuildContext, Conv3d, Decoder, Params, PipelineError, hoo
 
 
 class Conv3dParams(Params):
-    resolution: Optional[Literal[32, 64, 128]] = Field(None, description="output grid; default: data.resolution")
+    resolution: Optional[Literal[16, 32, 64, 128]] = Field(None, description="output grid; default: data.resolution")
     hidden: int = Field(2048, ge=1, description="width of the first linear layer")
     base: int = Field(8, description="side of the volume the linear layers produce")
     channels: list[int] = Field(default_factory=lambda: [32, 16, 8, 4], min_length=2)

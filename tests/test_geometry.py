@@ -1,0 +1,77 @@
+"""The view geometry of CONVENTIONS.md."""
+
+import numpy as np
+import pytest
+import torch
+
+from recon.core.geometry import (
+    VIEW_NAMES, ViewError, camera_to_grid, check_views, extrude, grid_to_camera, project_mask,
+    visual_hull, world_to_image, voxel_centres,
+)
+
+
+@pytest.fixture
+def grid():
+    return np.random.default_rng(0).random((8, 8, 8)) > 0.6
+
+
+def test_front_mask_is_the_conventions_formula(grid):
+    np.testing.assert_array_equal(project_mask(grid, "front"), np.flipud(grid.any(axis=1).T))
+
+
+def test_one_voxel_lands_where_the_table_says():
+    # A voxel at high x, low y, high z: right of the front camera, near it, at the top.
+    g = np.zeros((8, 8, 8), bool)
+    g[6, 1, 7] = True
+    where = {v: tuple(np.argwhere(project_mask(g, v))[0]) for v in VIEW_NAMES}
+    assert where["front"] == (0, 6)  # row 0 is the top; columns run along +x
+    assert where["back"] == (0, 1)  # columns run along -x
+    assert where["left"] == (0, 6)  # columns run along -y: y=1 is near the right edge
+    assert where["right"] == (0, 1)  # columns run along +y
+    assert where["top"] == (6, 6)  # rows run along -y (row 0 at y=+0.5), columns along +x
+
+
+def test_mirror_views(grid):
+    np.testing.assert_array_equal(project_mask(grid, "back"), np.fliplr(project_mask(grid, "front")))
+    np.testing.assert_array_equal(project_mask(grid, "left"), np.fliplr(project_mask(grid, "right")))
+
+
+@pytest.mark.parametrize("view", VIEW_NAMES)
+def test_camera_round_trip_numpy_and_torch(grid, view):
+    np.testing.assert_array_equal(camera_to_grid(grid_to_camera(grid, view), view), grid)
+    t = torch.from_numpy(grid).unsqueeze(0)
+    assert torch.equal(camera_to_grid(grid_to_camera(t, view), view), t)
+    np.testing.assert_array_equal(grid_to_camera(t, view)[0].numpy(), grid_to_camera(grid, view))
+
+
+@pytest.mark.parametrize("view", VIEW_NAMES)
+def test_extrusion_projects_back_to_its_mask(grid, view):
+    mask = project_mask(grid, view)
+    np.testing.assert_array_equal(project_mask(extrude(mask, view), view), mask)
+
+
+def test_visual_hull_contains_the_object_and_is_carved(grid):
+    masks = {v: project_mask(grid, v) for v in VIEW_NAMES}
+    hull = visual_hull(masks, 8)
+    assert (hull >= grid).all()
+    np.testing.assert_array_equal(visual_hull(masks, 8), visual_hull(dict(reversed(masks.items())), 8))
+
+
+@pytest.mark.parametrize("view", VIEW_NAMES)
+def test_world_to_image_agrees_with_the_masks(grid, view):
+    # Every occupied voxel centre projects into a pixel its view's mask has set.
+    r = grid.shape[0]
+    u, v, _ = world_to_image(voxel_centres(r)[grid], view)
+    cols = np.floor((u + 1) / 2 * r).astype(int)
+    rows = np.floor((v + 1) / 2 * r).astype(int)
+    assert project_mask(grid, view)[rows, cols].all()
+
+
+def test_check_views_errors():
+    assert check_views(["top", "front"]) == ("top", "front")
+    with pytest.raises(ViewError, match="unknown view 'side'"):
+        check_views(["side"])
+    with pytest.raises(ViewError, match="given more than once"):
+        check_views(["front", "front"])
+    with pytest.raises(ViewError, match="no views"):
+        check_views([])
