@@ -1,0 +1,153 @@
+"""The lifting fuser and its neighbours: geometry against CONVENTIONS.md, resampling, view sets,
+and the unet2d / unet3d stages."""
+
+import numpy as np
+import pytest
+import torch
+
+from recon.core import BuildContext, FeatureSpec, PipelineError, build_model, build_stage, load_pipeline
+from recon.core.geometry import VIEW_NAMES, extrude, visual_hull
+
+RNG = np.random.default_rng(0)
+
+
+def lift_fuser(map_channels=1, size=16, resolution=16, **params):
+    ctx = BuildContext(VIEW_NAMES, 32, resolution, FeatureSpec("spatial", map_channels, (size, size)))
+    return build_stage("fuser", {"type": "lift", "params": params}, ctx)
+
+
+def random_masks(views, size):
+    # Blobs rather than noise: a mis-oriented view then moves whole regions of the hull.
+    coarse = RNG.random((len(views), size // 4, size // 4)) > 0.4
+    return {v: np.kron(m, np.ones((4, 4), dtype=bool)) for v, m in zip(views, coarse)}
+
+
+def as_maps(masks, views):
+    return torch.from_numpy(np.stack([masks[v] for v in views]).astype(np.float32))[None, :, None]
+
+
+@pytest.mark.parametrize("view", VIEW_NAMES)
+def test_lifting_one_mask_is_its_extrusion(view):
+    mask = random_masks([view], 16)[view]
+    lifted = lift_fuser(sampling="bilinear").lift(as_maps({view: mask}, [view]), (view,))
+    np.testing.assert_array_equal(lifted[0, 0, 0].numpy(), extrude(mask, view).astype(np.float32))
+
+
+@pytest.mark.parametrize("resolution", [16, 32])
+def test_min_over_the_five_masks_is_the_visual_hull_exactly(resolution):
+    masks = random_masks(VIEW_NAMES, resolution)
+    fused = lift_fuser(size=resolution, resolution=resolution, fusion=["min"]).forward(as_maps(masks, VIEW_NAMES), VIEW_NAMES).fused
+    np.testing.assert_array_equal(fused[0, 0].numpy() > 0.5, visual_hull(masks, resolution))
+    assert set(np.unique(fused.numpy())) <= {0.0, 1.0}
+
+
+def test_front_view_follows_the_conventions_formula():
+    # CONVENTIONS.md: at H = W = R the front mask is np.flipud(voxels.any(axis=1).T).
+    voxels = np.zeros((16, 16, 16), dtype=bool)
+    voxels[2:5, 3:9, 10:15] = True
+    front = np.flipud(voxels.any(axis=1).T)
+    lifted = lift_fuser().lift(as_maps({"front": front}, ["front"]), ("front",))[0, 0, 0].numpy() > 0.5
+    assert (voxels <= lifted).all()
+    np.testing.assert_array_equal(np.flipud(lifted.any(axis=1).T), front)
+
+
+def test_a_map_finer_than_the_grid_is_sampled_at_the_voxel_centres():
+    # A map that holds each pixel centre's u coordinate: bilinear sampling returns u exactly.
+    size, r = 64, 16
+    u = (np.arange(size) + 0.5) / size * 2 - 1
+    maps = torch.from_numpy(np.broadcast_to(u, (size, size)).astype(np.float32))[None, None, None]
+    lifted = lift_fuser(size=size, resolution=r).lift(maps, ("front",))[0, 0, 0].numpy()
+    x_centres = (np.arange(r) + 0.5) / r - 0.5
+    np.testing.assert_allclose(lifted, np.broadcast_to(2 * x_centres[:, None, None], (r, r, r)), atol=1e-6)
+
+
+def test_a_map_coarser_than_the_grid_is_upsampled():
+    masks = random_masks(VIEW_NAMES, 8)
+    fine = {v: np.kron(m, np.ones((4, 4), dtype=bool)) for v, m in masks.items()}
+    fused = lift_fuser(size=8, resolution=32, fusion=["min"], sampling="nearest").forward(as_maps(masks, VIEW_NAMES), VIEW_NAMES).fused
+    np.testing.assert_array_equal(fused[0, 0].numpy() > 0.5, visual_hull(fine, 32))
+
+
+FUSIONS = [["mean"], ["max"], ["min"], ["attention"], ["mean", "max", "attention"]]
+
+
+@pytest.mark.parametrize("fusion", FUSIONS, ids="-".join)
+def test_any_subset_and_order_of_views(fusion):
+    torch.manual_seed(0)
+    fuser = lift_fuser(map_channels=4, size=8, resolution=8, fusion=fusion)
+    features = torch.randn(2, 5, 4, 8, 8)
+    reference = fuser(features, VIEW_NAMES).fused
+    order = [4, 2, 0, 3, 1]
+    shuffled = fuser(features[:, order], tuple(VIEW_NAMES[i] for i in order)).fused
+    torch.testing.assert_close(shuffled, reference)
+    pair = fuser(features[:, [4, 0]], ("top", "front"))
+    assert pair.fused.shape == reference.shape
+    torch.testing.assert_close(pair.fused, fuser(features[:, [0, 4]], ("front", "top")).fused)
+    if "attention" in fusion:
+        assert pair.weights.shape == (2, 2, 8, 8, 8)
+        torch.testing.assert_close(pair.weights.sum(dim=1), torch.ones(2, 8, 8, 8))
+
+
+def test_projection_and_statistics_set_the_channels():
+    assert lift_fuser(map_channels=4, fusion=["mean", "max"]).out_spec == FeatureSpec("volume", 8, (16,))
+    assert lift_fuser(map_channels=4, fusion=["mean", "max"], channels=6).out_spec == FeatureSpec("volume", 6, (16,))
+
+
+@pytest.mark.parametrize("stride, size, expected", [(1, 32, 32), (2, 32, 16), (4, 30, 8), (8, 64, 8)])
+def test_unet2d_map_size(stride, size, expected):
+    ctx = BuildContext(VIEW_NAMES, size, 16)
+    enc = build_stage("encoder", {"type": "unet2d", "params": {"stride": stride, "out_channels": 5}}, ctx)
+    out = enc(torch.randn(1, 2, 3, size, size))
+    assert out.shape == (1, 2, 5, expected, expected) == enc.out_spec.expected_shape(1, 2)
+
+
+def test_unet2d_refuses_a_stride_beyond_its_levels():
+    with pytest.raises(Exception, match="power of two up to 4"):
+        build_stage("encoder", {"type": "unet2d", "params": {"channels": [8, 8, 8], "stride": 8}}, BuildContext(VIEW_NAMES, 32, 16))
+
+
+@pytest.mark.parametrize("upsample", ["shuffle", "trilinear"])
+@pytest.mark.parametrize("side, resolution", [(8, 16), (8, 32), (16, 16)])
+def test_unet3d_reaches_the_resolution(upsample, side, resolution):
+    ctx = BuildContext(VIEW_NAMES, 32, resolution, FeatureSpec("volume", 3, (side,)))
+    dec = build_stage("decoder", {"type": "unet3d", "params": {"channels": [4, 8], "upsample": upsample}}, ctx)
+    fused = torch.randn(2, 3, side, side, side, requires_grad=True)
+    logits = dec(fused)
+    assert logits.shape == (2, resolution, resolution, resolution)
+    logits.square().mean().backward()
+    assert fused.grad.abs().sum() > 0 and all(p.grad is not None for p in dec.parameters())
+
+
+def test_shuffle_puts_each_voxels_children_under_it():
+    ctx = BuildContext(VIEW_NAMES, 32, 16, FeatureSpec("volume", 1, (8,)))
+    dec = build_stage("decoder", {"type": "unet3d", "params": {"channels": [2], "batch_norm": False}}, ctx)
+    # Only the first child channel (offset 0, 0, 0) on: the logits peak at even indices only.
+    with torch.no_grad():
+        dec.head.weight.zero_()
+        dec.head.bias.copy_(torch.tensor([1.0] + [0.0] * 7))
+    logits = dec(torch.zeros(1, 1, 8, 8, 8))[0]
+    assert (logits[::2, ::2, ::2] == 1).all() and logits.sum() == 8**3
+
+
+@pytest.mark.parametrize("side, params, match", [
+    (12, {}, "divided by a power of two"),
+    (16, {"channels": [4] * 6}, "divisible by 32"),
+])
+def test_unet3d_refuses_shapes_it_cannot_serve(side, params, match):
+    ctx = BuildContext(VIEW_NAMES, 32, 16, FeatureSpec("volume", 3, (side,)))
+    with pytest.raises(PipelineError, match=match):
+        build_stage("decoder", {"type": "unet3d", "params": params}, ctx)
+
+
+@pytest.mark.parametrize("name", ["recon_lift_cpu", "recon_lift"])
+def test_lift_pipelines_train_a_step_at_tiny_size(name):
+    spec = load_pipeline(name, ["data.image_size=32", "data.resolution=32", "model.fuser.params.resolution=16",
+                                "model.decoder.params.resolution=32"])
+    model = build_model(spec)
+    images = torch.randn(2, 5, 3, 32, 32)
+    logits = model(images).logits
+    assert logits.shape == (2, 32, 32, 32)
+    logits.mean().backward()
+    assert all(p.grad is not None for p in model.parameters() if p.requires_grad)
+    # Trained on five views, it serves two in another order.
+    assert model(images[:, [4, 0]], ("top", "front")).logits.shape == (2, 32, 32, 32)
