@@ -1,0 +1,118 @@
+"""``recon data check``: what is wrong with which sample of a dataset folder."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError
+from ..geometry import VIEW_NAMES, ViewError, check_views, project_mask, resize_mask
+from . import layout
+from .split import SPLITS
+
+MIN_IOU = 0.9  # a mask this far from its voxels' projection is a wrong mask, not a rough one
+
+
+@dataclass(frozen=True)
+class Problem:
+    sample: str | None  # None: the dataset as a whole
+    file: str | None
+    message: str
+
+    def __str__(self) -> str:
+        where = " ".join(x for x in (f"sample {self.sample}" if self.sample else None, self.file) if x)
+        return f"{where}: {self.message}" if where else self.message
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = np.logical_or(a, b).sum()
+    return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
+
+
+def _check_manifest(root: Path) -> tuple[dict, list[Problem]]:
+    try:
+        manifest = layout.read_manifest(root)
+    except DataError as e:
+        return {}, [Problem(None, layout.MANIFEST, str(e))]
+    problems = []
+    splits = manifest.get("split")
+    if not isinstance(splits, dict):
+        problems.append(Problem(None, layout.MANIFEST, "no 'split' object {train: [ids], val: [ids], test: [ids]}"))
+        return manifest, problems
+    present = set(layout.sample_ids(root))
+    seen: dict[str, str] = {}
+    for name in SPLITS:
+        if name not in splits:
+            problems.append(Problem(None, layout.MANIFEST, f"split has no '{name}' list"))
+    for name, ids in splits.items():
+        for sid in map(str, ids):
+            if sid in seen:
+                problems.append(Problem(sid, layout.MANIFEST, f"is in both the {seen[sid]} and the {name} split"))
+            seen[sid] = name
+            if sid not in present:
+                problems.append(Problem(sid, layout.MANIFEST, f"is in the {name} split but samples/{sid}/ is missing"))
+    return manifest, problems
+
+
+def check_sample(root: Path, sid: str, views, resolution: int | None, min_iou: float = MIN_IOU) -> list[Problem]:
+    """Problems of one sample: missing or unreadable files, sizes, dtypes, masks vs voxels."""
+    problems: list[Problem] = []
+
+    def attempt(name: str, read):
+        try:
+            return read()
+        except DataError as e:
+            problems.append(Problem(sid, name, str(e)))
+            return None
+
+    images = {v: attempt(layout.image_file(v), lambda v=v: layout.read_png(root, sid, layout.image_file(v), True))
+              for v in views}
+    masks = {v: attempt(layout.mask_file(v), lambda v=v: layout.read_png(root, sid, layout.mask_file(v), False))
+             for v in views}
+    voxels = attempt(layout.VOXELS, lambda: layout.read_voxels(root, sid, resolution))
+    attempt(layout.POINTS, lambda: layout.read_points(root, sid))
+    attempt(layout.META, lambda: layout.read_meta(root, sid, required=True))
+    sizes = {im.shape[:2] for im in images.values() if im is not None}
+    if len(sizes) > 1:
+        problems.append(Problem(sid, None, f"views differ in size: {sorted(sizes)}"))
+    for v in views:
+        image, mask = images[v], masks[v]
+        if mask is None:
+            continue
+        name = layout.mask_file(v)
+        if image is not None and mask.shape != image.shape[:2]:
+            problems.append(Problem(sid, name, f"is {mask.shape[1]}x{mask.shape[0]} px; "
+                                               f"{layout.image_file(v)} is {image.shape[1]}x{image.shape[0]}"))
+            continue
+        stray = np.count_nonzero((mask != 0) & (mask != 255))
+        if stray:
+            problems.append(Problem(sid, name, f"has {stray} pixels neither 0 nor 255"))
+        if voxels is not None:
+            iou = _iou(resize_mask(mask, voxels.shape[0]), project_mask(voxels, v))
+            if iou < min_iou:
+                problems.append(Problem(sid, name, f"disagrees with the projection of voxels.npy "
+                                                   f"(IoU {iou:.3f} < {min_iou}): a wrong view, axis or flip?"))
+    return problems
+
+
+def check_dataset(root: str | Path, min_iou: float = MIN_IOU) -> list[Problem]:
+    """Every problem found in the dataset folder ``root`` (empty: it is sound)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise DataError(f"{root} is not a folder; expected a dataset folder with manifest.json and samples/")
+    manifest, problems = _check_manifest(root)
+    try:
+        views = check_views(manifest.get("views") or VIEW_NAMES)
+    except ViewError as e:
+        problems.append(Problem(None, layout.MANIFEST, f"views: {e}"))
+        views = VIEW_NAMES
+    resolution = manifest.get("resolution")
+    resolution = resolution if isinstance(resolution, int) else None
+    ids = layout.sample_ids(root)
+    if not ids:
+        problems.append(Problem(None, layout.SAMPLES, "no sample folders"))
+    for sid in ids:
+        problems += check_sample(root, sid, views, resolution, min_iou)
+    return problems

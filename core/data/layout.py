@@ -1,0 +1,210 @@
+"""A dataset on disk, exactly as CONVENTIONS.md "A sample on disk".
+
+Writing goes through a temporary folder renamed into place, so a sample folder either is
+complete or was left by another tool or an older crash (and is then rewritten). Reading raises
+:class:`DataError` naming the sample and the file, what is wrong and what was expected.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import DataError
+
+MANIFEST = "manifest.json"
+SAMPLES = "samples"
+VOXELS = "voxels.npy"
+POINTS = "pointcloud.npy"
+META = "meta.json"
+TMP_PREFIX = ".tmp-"
+PNG_END = b"IEND\xaeB`\x82"  # the last 8 bytes of every complete PNG
+
+
+def sample_id(index: int) -> str:
+    return f"{index:06d}"
+
+
+def image_file(view: str) -> str:
+    return f"{view}.png"
+
+
+def mask_file(view: str) -> str:
+    return f"{view}_mask.png"
+
+
+def sample_files(views) -> list[str]:
+    return [image_file(v) for v in views] + [mask_file(v) for v in views] + [VOXELS, POINTS, META]
+
+
+def dump_json(obj) -> str:
+    # Sorted keys and no timestamps: the same dataset twice is the same bytes.
+    return json.dumps(obj, indent=2, sort_keys=True) + "\n"
+
+
+@dataclass
+class Sample:
+    """One sample in memory: ``images[view]`` uint8 RGB ``[H, W, 3]``, ``masks[view]`` uint8
+    ``[H, W]`` (255 = object), ``voxels`` bool ``[R, R, R]``, ``points`` float32 ``[P, 3]``."""
+
+    id: str
+    images: dict[str, np.ndarray]
+    masks: dict[str, np.ndarray]
+    voxels: np.ndarray
+    points: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+
+def _write_png(path: Path, array: np.ndarray) -> None:
+    if array.ndim == 3:
+        array = cv2.cvtColor(array, cv2.COLOR_RGB2BGR)  # cv2 writes BGR; the file holds RGB
+    if not cv2.imwrite(str(path), array):
+        raise DataError(f"could not write {path}")
+
+
+def write_sample(root: Path, sample: Sample) -> Path:
+    """Write ``sample`` into ``root/samples/<id>`` atomically; return the folder."""
+    samples = Path(root) / SAMPLES
+    final = samples / sample.id
+    tmp = samples / f"{TMP_PREFIX}{sample.id}-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    for view, image in sample.images.items():
+        _write_png(tmp / image_file(view), image)
+        _write_png(tmp / mask_file(view), sample.masks[view])
+    np.save(tmp / VOXELS, np.ascontiguousarray(sample.voxels, dtype=bool))
+    np.save(tmp / POINTS, np.ascontiguousarray(sample.points, dtype=np.float32))
+    (tmp / META).write_text(dump_json(sample.meta))
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    return final
+
+
+def remove_temporaries(root: Path) -> None:
+    """Drop the half-written folders an interrupted run left behind."""
+    samples = Path(root) / SAMPLES
+    if samples.is_dir():
+        for tmp in samples.glob(TMP_PREFIX + "*"):
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def sample_ids(root: Path) -> list[str]:
+    """Ids of the sample folders present, sorted."""
+    samples = Path(root) / SAMPLES
+    if not samples.is_dir():
+        return []
+    return sorted(p.name for p in samples.iterdir() if p.is_dir() and not p.name.startswith("."))
+
+
+# Reading -----------------------------------------------------------------------------------
+
+def _where(root: Path, sid: str, name: str) -> Path:
+    return Path(root) / SAMPLES / sid / name
+
+
+def _missing(path: Path, sid: str, what: str) -> DataError:
+    return DataError(f"sample {sid}: {path} is missing; expected {what}")
+
+
+def read_png(root: Path, sid: str, name: str, colour: bool) -> np.ndarray:
+    """An image (RGB ``[H, W, 3]``) or a mask (``[H, W]``) as uint8."""
+    path = _where(root, sid, name)
+    what = "an 8-bit RGB PNG" if colour else "an 8-bit greyscale PNG (255 = object, 0 = background)"
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError as e:
+        raise _missing(path, sid, what) from e
+    array = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR if colour else cv2.IMREAD_GRAYSCALE)
+    # libpng fills a truncated file's missing rows silently; the end marker tells.
+    if array is None or (data[:8] == b"\x89PNG\r\n\x1a\n" and not data.endswith(PNG_END)):
+        raise DataError(f"sample {sid}: {path} is truncated or not an image ({len(data)} bytes); expected {what}")
+    return cv2.cvtColor(array, cv2.COLOR_BGR2RGB) if colour else array
+
+
+def read_npy(root: Path, sid: str, name: str, what: str) -> np.ndarray:
+    path = _where(root, sid, name)
+    try:
+        return np.load(path, allow_pickle=False)
+    except FileNotFoundError as e:
+        raise _missing(path, sid, what) from e
+    except (ValueError, OSError, EOFError) as e:
+        raise DataError(f"sample {sid}: {path} is not a readable .npy file ({e}); expected {what}") from e
+
+
+def read_voxels(root: Path, sid: str, resolution: int | None = None) -> np.ndarray:
+    """The occupancy grid as bool ``[R, R, R]``; bool, uint8 or any number (nonzero = occupied)."""
+    what = "a bool or uint8 array [R, R, R] indexed [x, y, z]"
+    grid = read_npy(root, sid, VOXELS, what)
+    path = _where(root, sid, VOXELS)
+    if grid.ndim != 3 or len(set(grid.shape)) != 1:
+        raise DataError(f"sample {sid}: {path} has shape {grid.shape}; expected {what}")
+    if resolution is not None and grid.shape[0] != resolution:
+        raise DataError(f"sample {sid}: {path} has resolution {grid.shape[0]}; the dataset's is {resolution}")
+    if not (grid.dtype == bool or np.issubdtype(grid.dtype, np.number)):
+        raise DataError(f"sample {sid}: {path} has dtype {grid.dtype}; expected {what}")
+    return grid != 0
+
+
+def read_points(root: Path, sid: str) -> np.ndarray:
+    what = "a float array [P, 3] of world coordinates"
+    points = read_npy(root, sid, POINTS, what)
+    if points.ndim != 2 or points.shape[1] != 3 or not np.issubdtype(points.dtype, np.floating):
+        raise DataError(f"sample {sid}: {_where(root, sid, POINTS)} has shape {points.shape} "
+                        f"and dtype {points.dtype}; expected {what}")
+    return points.astype(np.float32, copy=False)
+
+
+def read_meta(root: Path, sid: str, required: bool = False) -> dict:
+    path = _where(root, sid, META)
+    try:
+        meta = json.loads(path.read_text())
+    except FileNotFoundError as e:
+        if required:
+            raise _missing(path, sid, "a JSON object") from e
+        return {}
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DataError(f"sample {sid}: {path} is not valid JSON ({e}); expected a JSON object") from e
+    if not isinstance(meta, dict):
+        raise DataError(f"sample {sid}: {path} holds a {type(meta).__name__}; expected a JSON object")
+    return meta
+
+
+def read_sample(root: Path, sid: str, views, load_points: bool = True) -> Sample:
+    images = {v: read_png(root, sid, image_file(v), colour=True) for v in views}
+    masks = {v: read_png(root, sid, mask_file(v), colour=False) for v in views}
+    for v in views:
+        if masks[v].shape != images[v].shape[:2]:
+            raise DataError(f"sample {sid}: {_where(root, sid, mask_file(v))} is {masks[v].shape[1]}x"
+                            f"{masks[v].shape[0]} px; expected the size of {image_file(v)}, "
+                            f"{images[v].shape[1]}x{images[v].shape[0]}")
+    points = read_points(root, sid) if load_points else np.zeros((0, 3), np.float32)
+    return Sample(sid, images, masks, read_voxels(root, sid), points, read_meta(root, sid))
+
+
+def read_manifest(root: Path) -> dict:
+    path = Path(root) / MANIFEST
+    try:
+        manifest = json.loads(path.read_text())
+    except FileNotFoundError as e:
+        raise DataError(f"{path} is missing: {root} is not a dataset folder (expected manifest.json "
+                        f"and samples/<id>/ as in CONVENTIONS.md); generate one with `recon data generate`") from e
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DataError(f"{path} is not valid JSON ({e})") from e
+    if not isinstance(manifest, dict):
+        raise DataError(f"{path} holds a {type(manifest).__name__}; expected a JSON object")
+    return manifest
+
+
+def write_manifest(root: Path, manifest: dict) -> None:
+    path = Path(root) / MANIFEST
+    tmp = path.with_name(TMP_PREFIX + MANIFEST)
+    tmp.write_text(dump_json(manifest))
+    os.replace(tmp, path)

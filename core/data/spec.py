@@ -1,0 +1,125 @@
+"""The pipeline file's `data` section."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from ..geometry import VIEW_NAMES, ViewError, check_views
+
+SHAPE_KINDS: tuple[str, ...] = ("cube", "sphere", "cylinder", "cone", "torus", "pyramid", "prism", "ellipsoid")
+BACKGROUND_KINDS: tuple[str, ...] = ("flat", "gradient", "noise", "stripes", "checks", "texture")
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class SplitSpec(Strict):
+    train: float = Field(0.8, ge=0, le=1)
+    val: float = Field(0.1, ge=0, le=1)
+    test: float = Field(0.1, ge=0, le=1)
+
+
+class RotationAug(Strict):
+    p: float = Field(0.0, ge=0, le=1, description="probability per view")
+    degrees: float = Field(10.0, ge=0, le=180, description="uniform in [-degrees, degrees]")
+
+
+class AffineAug(Strict):
+    p: float = Field(0.0, ge=0, le=1)
+    translate: float = Field(0.05, ge=0, le=0.5, description="fraction of the image size")
+    scale: tuple[float, float] = (0.9, 1.1)
+    shear: float = Field(5.0, ge=0, le=45, description="degrees")
+
+
+class ColorJitterAug(Strict):
+    p: float = Field(0.0, ge=0, le=1)
+    brightness: float = Field(0.2, ge=0)
+    contrast: float = Field(0.2, ge=0)
+    saturation: float = Field(0.2, ge=0)
+    hue: float = Field(0.02, ge=0, le=0.5)
+
+
+class ResizedCropAug(Strict):
+    p: float = Field(0.0, ge=0, le=1)
+    scale: tuple[float, float] = (0.8, 1.0)
+    ratio: tuple[float, float] = (3 / 4, 4 / 3)
+
+
+class ErasingAug(Strict):
+    p: float = Field(0.0, ge=0, le=1)
+    scale: tuple[float, float] = (0.02, 0.1)
+    ratio: tuple[float, float] = (0.3, 3.3)
+
+
+class BackgroundSwapAug(Strict):
+    p: float = Field(0.0, ge=0, le=1)
+    kinds: list[str] = Field(default_factory=lambda: list(BACKGROUND_KINDS))
+
+    @field_validator("kinds")
+    @classmethod
+    def _kinds(cls, v: list[str]) -> list[str]:
+        bad = [k for k in v if k not in BACKGROUND_KINDS]
+        if bad or not v:
+            raise ValueError(f"unknown background kind {bad[0]!r}; known: {', '.join(BACKGROUND_KINDS)}"
+                             if bad else "at least one background kind is needed")
+        return v
+
+
+class AugmentSpec(Strict):
+    """Training-time image augmentation, applied to each view independently (with its mask).
+
+    Every probability defaults to 0: nothing changes unless the pipeline asks. Geometric
+    transforms (rotation, affine, crop) move the silhouette off the camera geometry that
+    camera-aware stages assume; use them mildly.
+    """
+
+    rotation: RotationAug = Field(default_factory=RotationAug)
+    affine: AffineAug = Field(default_factory=AffineAug)
+    color_jitter: ColorJitterAug = Field(default_factory=ColorJitterAug)
+    resized_crop: ResizedCropAug = Field(default_factory=ResizedCropAug)
+    erasing: ErasingAug = Field(default_factory=ErasingAug)
+    background_swap: BackgroundSwapAug = Field(default_factory=BackgroundSwapAug)
+
+    @property
+    def enabled(self) -> bool:
+        return any(getattr(self, name).p > 0 for name in type(self).model_fields)
+
+
+class DataSpec(Strict):
+    """Where the samples come from and how they look. Defaults follow the seed paper."""
+
+    root: Optional[Path] = Field(None, description="dataset folder; generated there when absent")
+    samples: int = Field(1000, ge=1)
+    seed: int = 0
+    resolution: Literal[16, 32, 64, 128] = 64
+    image_size: int = Field(224, ge=16, le=1024)
+    views: list[str] = Field(default_factory=lambda: list(VIEW_NAMES))
+    kinds: list[str] = Field(default_factory=lambda: list(SHAPE_KINDS))
+    pose: Literal["none", "yaw", "any"] = "any"
+    points: int = Field(2048, ge=1)
+    voxelizer: Literal["exact", "paper"] = "exact"
+    split: SplitSpec = Field(default_factory=SplitSpec)
+    num_workers: int = Field(2, ge=0)
+    augment: AugmentSpec = Field(default_factory=AugmentSpec)
+
+    @field_validator("views")
+    @classmethod
+    def _views(cls, v: list[str]) -> list[str]:
+        try:
+            return list(check_views(v))
+        except ViewError as e:
+            raise ValueError(str(e)) from e
+
+    @field_validator("kinds")
+    @classmethod
+    def _kinds(cls, v: list[str]) -> list[str]:
+        bad = [k for k in v if k not in SHAPE_KINDS]
+        if bad:
+            raise ValueError(f"unknown shape kind {bad[0]!r}; known: {', '.join(SHAPE_KINDS)}")
+        if not v:
+            raise ValueError("at least one shape kind is needed")
+        return v
