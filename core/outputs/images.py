@@ -50,33 +50,27 @@ class LoadedImage:
     notes: list[str] = field(default_factory=list)
 
 
-def header_size(data: bytes, where: str) -> tuple[int, int]:
-    """``(width, height)`` from the file's header alone, or a DataError naming ``where``."""
+def _check_before_decoding(data: bytes, where: str, max_pixels: int) -> None:
+    """Refuse an empty file, a non-image, or more than ``max_pixels``, from the header alone."""
     from PIL import Image as PILImage, UnidentifiedImageError
 
+    if not data:
+        raise DataError(f"{where} is empty (0 bytes); expected an image file such as a PNG")
+    too_large = f"over the limit of {max_pixels:,} (a guard against decompression bombs); resize it first"
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", PILImage.DecompressionBombWarning)  # our own limit decides
             with PILImage.open(io.BytesIO(data)) as im:
-                return im.size
-    except PILImage.DecompressionBombError as e:
-        raise DataError(f"{where} is too large to decode: {e}") from e
+                width, height = im.size
+    except PILImage.DecompressionBombError as e:  # Pillow's own, higher, limit
+        raise DataError(f"{where} is too large: {e}; {too_large}") from e
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as e:
         raise DataError(
             f"{where} is not an image recon can read ({len(data)} bytes, no PNG, JPEG, BMP, TIFF, WebP, "
             "GIF, PNM or JPEG 2000 header); expected an image file such as a PNG"
         ) from e
-
-
-def _check_before_decoding(data: bytes, where: str, max_pixels: int) -> None:
-    if not data:
-        raise DataError(f"{where} is empty (0 bytes); expected an image file such as a PNG")
-    width, height = header_size(data, where)
     if width * height > max_pixels:
-        raise DataError(
-            f"{where} is {width}x{height} = {width * height:,} pixels, over the limit of {max_pixels:,} "
-            "(a guard against decompression bombs); resize it first"
-        )
+        raise DataError(f"{where} is {width}x{height} = {width * height:,} pixels, {too_large}")
 
 
 def _is_truncated(data: bytes) -> bool:

@@ -1,0 +1,266 @@
+"""Reconstruction from images: it is the model run on the same tensors, every output is written,
+fewer views work where the fuser allows, and bad input is refused naming the file."""
+
+import json
+import pathlib
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from recon.core import CheckpointError, DataError, ShapeError, build_model, build_postproc, load_pipeline
+from recon.core.cli import main
+from recon.core.data import layout
+from recon.core.data.generator import Settings, generate_sample
+from recon.core.engine.checkpoint import save_checkpoint
+from recon.core.geometry import VIEW_NAMES
+from recon.core.outputs.binvox import read_binvox
+from recon.core.outputs.export import FORMATS, HTML_FILE, write_outputs
+from recon.core.reconstruct import ReconstructionPipeline, benchmark, samples_in, views_from_files
+
+TINY = [
+    "data.image_size=32", "data.resolution=32", "model.decoder.params.resolution=32",
+    "model.decoder.params.hidden=32", "model.fuser.params.hidden=16",
+]
+
+
+def make_checkpoint(path: Path, fuser: str = "attention", **extra) -> Path:
+    torch.manual_seed(0)
+    spec = load_pipeline("enhanced_pix2vox_cpu", TINY + [f"model.fuser.type={fuser}"])
+    return save_checkpoint(path, spec=spec, model=build_model(spec), **extra)
+
+
+def make_dataset(root: Path, count: int = 3) -> Path:
+    settings = Settings.of(load_pipeline("enhanced_pix2vox_cpu", TINY).data)
+    for i in range(count):
+        layout.write_sample(root, generate_sample(settings, i))
+    return root
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    return tmp_path_factory.mktemp("reconstruct")
+
+
+@pytest.fixture(scope="module")
+def fixed_ckpt(workdir):
+    return make_checkpoint(workdir / "fixed.pt")
+
+
+@pytest.fixture(scope="module")
+def any_ckpt(workdir):
+    return make_checkpoint(workdir / "any.pt", fuser="view_attention", threshold=0.45)
+
+
+@pytest.fixture(scope="module")
+def dataset(workdir):
+    return make_dataset(workdir / "data")
+
+
+@pytest.fixture(scope="module")
+def pipe(fixed_ckpt):
+    return ReconstructionPipeline.from_checkpoint(fixed_ckpt)
+
+
+def sample_dir(dataset, sid="000000") -> Path:
+    return dataset / layout.SAMPLES / sid
+
+
+# Fidelity ---------------------------------------------------------------------------------------
+
+def test_matches_the_model_run_directly_on_the_dataset_tensors(pipe, fixed_ckpt, dataset):
+    rec = pipe.reconstruct(samples_in(sample_dir(dataset))[0][1])
+    # The reference path, built independently: the data wing's reader, ImageNet statistics
+    # written out here, and the checkpoint's own model and post-processing.
+    sample = layout.read_sample(dataset, "000000", VIEW_NAMES, load_points=False)
+    rgb = np.stack([sample.images[v] for v in VIEW_NAMES]).astype(np.float32) / 255.0
+    x = (rgb - [0.485, 0.456, 0.406]) / [0.229, 0.224, 0.225]
+    images = torch.from_numpy(x.transpose(0, 3, 1, 2).astype(np.float32))[None]
+    payload = torch.load(fixed_ckpt, weights_only=True)
+    spec = load_pipeline("enhanced_pix2vox_cpu", TINY)
+    model = build_model(spec)
+    model.load_state_dict(payload["model"])
+    with torch.no_grad():
+        out = model.eval()(images, VIEW_NAMES)
+    probs = torch.sigmoid(out.logits).numpy()
+    np.testing.assert_allclose(rec.probabilities, probs[0], atol=1e-6)
+    assert (rec.occupancy == build_postproc(spec)(probs, 0.5)[0]).all()
+    assert rec.threshold == 0.5  # no stored threshold and eval.threshold 'val': 0.5
+    assert list(rec.weights) == list(VIEW_NAMES)
+    np.testing.assert_allclose(list(rec.weights.values()), out.weights[0].numpy(), atol=1e-6)
+    assert rec.notes == {v: [] for v in VIEW_NAMES}  # 32 px RGB PNGs: used as given
+
+
+def test_the_stored_threshold_is_used_and_can_be_overridden(any_ckpt):
+    assert ReconstructionPipeline.from_checkpoint(any_ckpt).threshold == 0.45
+    assert ReconstructionPipeline.from_checkpoint(any_ckpt, threshold=0.2).threshold == 0.2
+
+
+def test_a_list_is_taken_in_the_trained_order_and_arrays_work(pipe, dataset):
+    folder = sample_dir(dataset)
+    by_name = pipe.reconstruct({v: folder / f"{v}.png" for v in VIEW_NAMES})
+    arrays = [cv2.cvtColor(cv2.imread(str(folder / f"{v}.png")), cv2.COLOR_BGR2RGB) for v in VIEW_NAMES]
+    np.testing.assert_allclose(pipe.reconstruct(arrays).probabilities, by_name.probabilities, atol=1e-6)
+    with pytest.raises(DataError, match="3 images given in order, but the model was trained on 5 views"):
+        pipe.reconstruct(arrays[:3])
+
+
+def test_odd_sizes_and_greyscale_are_preprocessed_and_said(pipe, dataset, tmp_path):
+    folder = sample_dir(dataset)
+    for v in VIEW_NAMES:
+        shutil.copy(folder / f"{v}.png", tmp_path / f"{v}.png")
+    wide = cv2.resize(cv2.imread(str(folder / "front.png")), (90, 40))
+    cv2.imwrite(str(tmp_path / "front.png"), cv2.cvtColor(wide, cv2.COLOR_BGR2GRAY))
+    rec = pipe.reconstruct(views_from_files(sorted(tmp_path.iterdir())))
+    notes = " ".join(rec.notes["front"])
+    assert "greyscale" in notes and "90x40 padded to 90x90" in notes and "resized 90x90 to 32x32" in notes
+    assert rec.images["front"].rgb.shape == (32, 32, 3)
+
+
+# Fewer views ------------------------------------------------------------------------------------
+
+def test_fewer_views_work_where_the_fuser_allows(any_ckpt, dataset):
+    folder = sample_dir(dataset)
+    rec = ReconstructionPipeline.from_checkpoint(any_ckpt).reconstruct({v: folder / f"{v}.png" for v in ("top", "front", "left")})
+    assert rec.views == ("front", "left", "top")  # the trained order, whatever order they were given in
+    assert rec.occupancy.shape == (32,) * 3
+    assert sum(rec.weights.values()) == pytest.approx(1.0, abs=1e-5)
+
+
+def test_fewer_views_are_refused_where_the_fuser_does_not(pipe, dataset, tmp_path):
+    for v in ("front", "left", "top"):
+        shutil.copy(sample_dir(dataset) / f"{v}.png", tmp_path / f"{v}.png")
+    (name, views), = samples_in(tmp_path)
+    with pytest.raises(ShapeError, match=f"{tmp_path.name}: missing view\\(s\\) right, back .*fuser 'attention' serves exactly"):
+        pipe.reconstruct(views, name)
+
+
+# Outputs ----------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("mesh", ["blocky", "smooth"])
+def test_every_format_is_written(any_ckpt, dataset, tmp_path, mesh):
+    pipe = ReconstructionPipeline.from_checkpoint(any_ckpt, threshold=0.45)
+    rec = pipe.reconstruct(samples_in(sample_dir(dataset))[0][1])
+    assert 0 < rec.occupancy.sum() < rec.occupancy.size  # random weights still give a partial grid here
+    files = write_outputs(rec, tmp_path, FORMATS, mesh=mesh)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(files)
+    assert (np.load(tmp_path / "voxels.npy") == rec.occupancy).all()
+    assert (read_binvox(tmp_path / "model.binvox").voxels == rec.occupancy).all()
+    for ext in ("obj", "ply", "stl"):
+        assert (tmp_path / f"model.{ext}").stat().st_size > 100
+    page = (tmp_path / HTML_FILE).read_text()
+    assert "<script src=\"http" not in page and "data:image/png;base64," in page  # opens with no network
+    assert all(f"<b>{v}</b>" for v in VIEW_NAMES)
+    weights = json.loads((tmp_path / "fusion_weights.json").read_text())
+    assert weights == pytest.approx(rec.weights)
+    assert json.loads((tmp_path / "reconstruction.json").read_text())["threshold"] == 0.45
+
+
+# Batch mode -------------------------------------------------------------------------------------
+
+def test_batches_give_what_single_samples_give(pipe, dataset):
+    samples = samples_in(dataset)
+    assert [name for name, _ in samples] == ["000000", "000001", "000002"]
+    sizes = []
+    batched = list(pipe.reconstruct_many(samples, batch_size=2, on_batch=sizes.append))
+    assert sizes == [2, 1]
+    for (name, views), rec in zip(samples, batched):
+        assert rec.name == name
+        np.testing.assert_allclose(rec.probabilities, pipe.reconstruct(views).probabilities, atol=1e-5)
+
+
+def test_cli_batch_and_single(fixed_ckpt, dataset, tmp_path, capsys):
+    assert main(["reconstruct", "--checkpoint", str(fixed_ckpt), "--views-dir", str(dataset),
+                 "--out", str(tmp_path / "many"), "--format", "npy,binvox", "--batch-size", "2"]) == 0
+    assert sorted(json.loads((tmp_path / "many" / "index.json").read_text())) == ["000000", "000001", "000002"]
+    assert (tmp_path / "many" / "000002" / "model.binvox").is_file()
+    # Five files not named by view: taken in the model's order.
+    for i, v in enumerate(VIEW_NAMES):
+        shutil.copy(sample_dir(dataset) / f"{v}.png", tmp_path / f"img{i}.png")
+    files = [str(tmp_path / f"img{i}.png") for i in range(5)]
+    assert main(["reconstruct", "--checkpoint", str(fixed_ckpt), "--views", *files, "--out", str(tmp_path / "one"),
+                 "--threshold", "0.45", "--mesh", "smooth"]) == 0
+    printed = capsys.readouterr().out
+    assert "weight" in printed and "p >= 0.45" in printed
+    assert (tmp_path / "one" / HTML_FILE).is_file()
+
+
+def test_benchmark_runs(fixed_ckpt):
+    figures = benchmark(fixed_ckpt, repeats=1, batch=2)
+    assert set(figures) >= {"end_to_end_s", "encoder_s", "batch_per_sample_s"}
+    assert figures["end_to_end_s"] > figures["encoder_s"] > 0
+
+
+# Bad input, each refused with a message naming the file -----------------------------------------
+
+def five_views(dataset, tmp_path) -> Path:
+    for v in VIEW_NAMES:
+        shutil.copy(sample_dir(dataset) / f"{v}.png", tmp_path / f"{v}.png")
+    return tmp_path
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"not pixels at all", "is not an image"),
+    (b"", "is empty"),
+    ("truncate", "is truncated"),
+])
+def test_bad_image_files_are_named(pipe, dataset, tmp_path, content, message):
+    folder = five_views(dataset, tmp_path)
+    bad = folder / "right.png"
+    bad.write_bytes(bad.read_bytes()[:-40] if content == "truncate" else content)
+    with pytest.raises(DataError, match=f"{bad}.* {message}"):
+        pipe.reconstruct(samples_in(folder)[0][1])
+
+
+def test_a_duplicate_view_name_is_refused(dataset, tmp_path):
+    folder = five_views(dataset, tmp_path)
+    shutil.copy(folder / "top.png", folder / "TOP.jpg")
+    with pytest.raises(DataError, match="duplicate view name 'top'.*TOP.jpg and top.png"):
+        samples_in(folder)
+    with pytest.raises(DataError, match="duplicate view name 'top'"):
+        views_from_files([folder / "top.png", folder / "front.png", folder / "TOP.jpg"])
+
+
+def test_a_folder_without_views_is_refused(tmp_path):
+    (tmp_path / "notes.txt").write_text("x")
+    with pytest.raises(DataError, match=f"{tmp_path} holds no view images"):
+        samples_in(tmp_path)
+
+
+def test_a_file_that_is_not_a_checkpoint_is_refused(tmp_path):
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"\x00" * 100)
+    with pytest.raises(CheckpointError, match=f"{junk} is not a (recon|readable) checkpoint"):
+        ReconstructionPipeline.from_checkpoint(junk)
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(2)}, other)
+    with pytest.raises(CheckpointError, match=f"{other} is not a recon checkpoint"):
+        ReconstructionPipeline.from_checkpoint(other)
+
+
+class _Exploit:
+    """Unpickling this touches a file: the code a malicious checkpoint would run."""
+
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (pathlib.Path.touch, (self.marker,))
+
+
+def test_a_pickle_that_runs_code_is_refused_and_not_executed(tmp_path, capsys):
+    marker = tmp_path / "pwned"
+    evil = tmp_path / "evil.pt"
+    torch.save({"format": "recon-checkpoint", "version": 1, "payload": _Exploit(marker)}, evil)
+    with pytest.raises(CheckpointError, match=f"{evil} is not a recon checkpoint.*not executed"):
+        ReconstructionPipeline.from_checkpoint(evil)
+    assert not marker.exists()
+    out = tmp_path / "out"
+    assert main(["reconstruct", "--checkpoint", str(evil), "--views-dir", str(tmp_path), "--out", str(out)]) == 2
+    assert "not a recon checkpoint" in capsys.readouterr().err
+    assert not marker.exists() and not out.exists()
+    torch.load(evil, weights_only=False)  # the exploit is real: an unsafe load would have run it
+    assert marker.exists()
