@@ -126,7 +126,7 @@ def test_missing_file_and_folder(tmp_path):
         read_image(tmp_path)
 
 
-def _png_claiming(width: int, height: int) -> bytes:
+def png_claiming(width: int, height: int) -> bytes:
     """A PNG whose header says ``width`` x ``height`` (with a valid CRC), followed by a tiny image's data."""
     small = cv2.imencode(".png", np.zeros((2, 2), np.uint8))[1].tobytes()
     ihdr = struct.pack(">II", width, height) + small[24:29]
@@ -140,7 +140,7 @@ def _png_claiming(width: int, height: int) -> bytes:
 ])
 def test_huge_image_is_refused_from_its_header_without_decoding(tmp_path, monkeypatch, side, message):
     path = tmp_path / "front.png"
-    path.write_bytes(_png_claiming(side, side))
+    path.write_bytes(png_claiming(side, side))
     decoded = []
     monkeypatch.setattr(images.cv2, "imdecode", lambda *a: decoded.append(a))
     with pytest.raises(DataError, match=f"{path} {message}"):
