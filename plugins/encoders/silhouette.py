@@ -51,6 +51,8 @@ class SilhouetteEncoder(Encoder):
     def __init__(self, params: SilhouetteParams, ctx: BuildContext):
         super().__init__()
         self.source, self.tolerance = params.source, params.tolerance
+        # Segmenting the images needs no masks, so such a pipeline also runs on a user's photos.
+        self.uses_masks = params.source == "mask"
         self.size = params.size or ctx.resolution
         self.out_spec = FeatureSpec("spatial", 1, (self.size, self.size))
 
