@@ -27,7 +27,8 @@ from .engine.checkpoint import load_model, read_checkpoint
 from .errors import DataError, ShapeError
 from .geometry import VIEW_NAMES
 from .model.builder import build_postproc
-from .outputs.images import Aspect, ImageSource, LoadedImage, fit_square, normalise, read_image
+from .data.dataset import normalize
+from .outputs.images import Aspect, ImageSource, LoadedImage, fit_square, read_image
 
 ViewSource = Union[ImageSource, LoadedImage]
 ViewsLike = Union[Mapping[str, ViewSource], Sequence[ViewSource]]
@@ -128,7 +129,8 @@ class ReconstructionPipeline:
                 where = f"{name}: view {view!r}" if isinstance(src, (bytes, np.ndarray)) else None
                 src = read_image(src, where)
             images[view] = fit_square(src, self.image_size, self.aspect)
-        tensor = torch.from_numpy(normalise(np.stack([images[v].rgb for v in order])))
+        # The training loader's normalisation, on the same uint8 [V, 3, H, W] layout.
+        tensor = normalize(torch.from_numpy(np.stack([images[v].rgb for v in order])).permute(0, 3, 1, 2))
         return Prepared(name, order, images, tensor)
 
     # The model -------------------------------------------------------------------------------

@@ -9,7 +9,7 @@ import pytest
 
 from recon.core import DataError
 from recon.core.outputs import images
-from recon.core.outputs.images import ALPHA_BACKGROUND, fit_square, normalise, read_image
+from recon.core.outputs.images import ALPHA_BACKGROUND, fit_square, read_image
 
 
 def write(path, array):
@@ -84,13 +84,7 @@ def test_crop_takes_the_centre_and_resizes():
     rgb[:, 10:30] = 255
     img = fit_square(images.LoadedImage(rgb, "x"), 10, "crop")
     assert img.rgb.shape == (10, 10, 3) and (img.rgb == 255).all()
-    assert "centre-cropped to 20x20" in img.notes[0] and "resized 20x20 to 10x10" in img.notes[1]
-
-
-def test_normalise_uses_the_imagenet_statistics():
-    x = normalise(np.full((2, 2, 3), 255, np.uint8))
-    assert x.shape == (3, 2, 2)
-    assert np.allclose(x[:, 0, 0], [(1 - 0.485) / 0.229, (1 - 0.456) / 0.224, (1 - 0.406) / 0.225])
+    assert "centre-cropped to 20x20" in img.notes[0] and "resized 20x20 to 10x10 (area)" in img.notes[1]
 
 
 # Bad files: each error names the file ---------------------------------------------------------

@@ -14,6 +14,7 @@ import torch
 from recon.core import CheckpointError, DataError, ShapeError, build_model, build_postproc, load_pipeline
 from recon.core.cli import main
 from recon.core.data import layout
+from recon.core.data.dataset import MultiViewDataset
 from recon.core.data.generator import Settings, generate_sample
 from recon.core.engine.checkpoint import save_checkpoint
 from recon.core.geometry import VIEW_NAMES
@@ -37,6 +38,8 @@ def make_dataset(root: Path, count: int = 3) -> Path:
     settings = Settings.of(load_pipeline("enhanced_pix2vox_cpu", TINY).data)
     for i in range(count):
         layout.write_sample(root, generate_sample(settings, i))
+    ids = [layout.sample_id(i) for i in range(count)]
+    layout.write_manifest(root, {"views": list(VIEW_NAMES), "split": {"train": [], "val": [], "test": ids}})
     return root
 
 
@@ -70,6 +73,13 @@ def sample_dir(dataset, sid="000000") -> Path:
 
 
 # Fidelity ---------------------------------------------------------------------------------------
+
+def test_preprocessing_gives_the_training_loaders_tensors(pipe, dataset):
+    prepared = pipe.prepare(samples_in(sample_dir(dataset))[0][1])
+    item = MultiViewDataset(dataset, "test", image_size=32, load_points=False)[0]
+    assert prepared.views == item["views"]
+    assert torch.equal(prepared.tensor, item["images"])
+
 
 def test_matches_the_model_run_directly_on_the_dataset_tensors(pipe, fixed_ckpt, dataset):
     rec = pipe.reconstruct(samples_in(sample_dir(dataset))[0][1])
@@ -116,7 +126,7 @@ def test_odd_sizes_and_greyscale_are_preprocessed_and_said(pipe, dataset, tmp_pa
     cv2.imwrite(str(tmp_path / "front.png"), cv2.cvtColor(wide, cv2.COLOR_BGR2GRAY))
     rec = pipe.reconstruct(views_from_files(sorted(tmp_path.iterdir())))
     notes = " ".join(rec.notes["front"])
-    assert "greyscale" in notes and "90x40 padded to 90x90" in notes and "resized 90x90 to 32x32" in notes
+    assert "greyscale" in notes and "90x40 padded to 90x90" in notes and "resized 90x90 to 32x32 (area)" in notes
     assert rec.images["front"].rgb.shape == (32, 32, 3)
 
 

@@ -20,6 +20,7 @@ from typing import Literal, Union
 import cv2
 import numpy as np
 
+from ..data.dataset import IMAGENET_MEAN
 from ..data.layout import PNG_END
 from ..errors import DataError
 
@@ -30,8 +31,6 @@ MAX_PIXELS = 64_000_000
 # Transparent pixels become the colour the encoder sees as zero after ImageNet normalisation:
 # the training backgrounds are random colours and patterns, so no one of them is "the" training
 # background, and the mean is the least informative choice.
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
 ALPHA_BACKGROUND = tuple(int(round(255 * m)) for m in IMAGENET_MEAN)  # (124, 116, 104)
 
 Aspect = Literal["pad", "crop"]
@@ -170,15 +169,8 @@ def fit_square(image: LoadedImage, size: int, aspect: Aspect = "pad") -> LoadedI
             rgb = rgb[top:top + side, left:left + side]
             notes.append(f"{w}x{h} centre-cropped to {side}x{side}")
     if rgb.shape[0] != size:
-        # Area averaging when shrinking avoids aliasing; cubic when enlarging avoids blocks.
-        interpolation = cv2.INTER_AREA if rgb.shape[0] > size else cv2.INTER_CUBIC
-        notes.append(f"resized {rgb.shape[0]}x{rgb.shape[0]} to {size}x{size}")
-        rgb = cv2.resize(rgb, (size, size), interpolation=interpolation)
+        # The interpolation of the training loader (MultiViewDataset), so both resize alike.
+        notes.append(f"resized {rgb.shape[0]}x{rgb.shape[0]} to {size}x{size} (area)")
+        rgb = cv2.resize(rgb, (size, size), interpolation=cv2.INTER_AREA)
     return LoadedImage(np.ascontiguousarray(rgb), image.where, notes)
 
-
-def normalise(rgb: np.ndarray) -> np.ndarray:
-    """uint8 RGB ``[..., H, W, 3]`` to float32 ``[..., 3, H, W]`` with the ImageNet mean and std."""
-    x = rgb.astype(np.float32) / 255.0
-    x = (x - np.asarray(IMAGENET_MEAN, np.float32)) / np.asarray(IMAGENET_STD, np.float32)
-    return np.ascontiguousarray(np.moveaxis(x, -1, -3))
