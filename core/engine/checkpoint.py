@@ -73,6 +73,11 @@ def save_checkpoint(path: str | Path, *, spec: PipelineSpec, model: torch.nn.Mod
         "model": module.state_dict(),
         **extra,
     }
+    _atomic_save(payload, path)
+    return path
+
+
+def _atomic_save(payload: dict[str, Any], path: Path) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
@@ -81,7 +86,6 @@ def save_checkpoint(path: str | Path, *, spec: PipelineSpec, model: torch.nn.Mod
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-    return path
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -105,20 +109,35 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     return payload
 
 
-def load_model(path: str | Path, payload: Optional[dict[str, Any]] = None) -> tuple[PipelineSpec, Reconstructor, dict[str, Any]]:
-    """Rebuild the model from a checkpoint alone: ``(spec, model in eval mode, payload)``.
+def stored_pipeline(payload: dict[str, Any], path: str | Path) -> PipelineSpec:
+    """The pipeline a checkpoint was made with."""
+    return load_pipeline_dict(payload["pipeline"], origin=f"the pipeline stored in {path}")
 
-    Pretrained-weight settings become ``none`` (the convention for every stage's ``weights``
-    parameter): the checkpoint's own weights replace them, and no weight file is needed.
-    """
-    payload = payload or read_checkpoint(path)
-    raw = payload["pipeline"]
+
+def without_pretrained(spec: PipelineSpec) -> PipelineSpec:
+    """``spec`` with every stage's ``weights`` parameter set to ``none`` (the convention for
+    pretrained weights): for a model whose weights come from a checkpoint, so no weight file is
+    needed."""
+    raw = spec.model_dump(mode="json")
     for stage in raw["model"].values():
         if "weights" in stage["params"]:
             stage["params"]["weights"] = "none"
+    return load_pipeline_dict(raw, origin=f"pipeline '{spec.name}'")
+
+
+def update_checkpoint(path: str | Path, **fields: Any) -> None:
+    """Add or replace entries of a checkpoint, atomically."""
+    payload = read_checkpoint(path)
+    payload.update(fields)
+    _atomic_save(payload, Path(path))
+
+
+def load_model(path: str | Path, payload: Optional[dict[str, Any]] = None) -> tuple[PipelineSpec, Reconstructor, dict[str, Any]]:
+    """Rebuild the model from a checkpoint alone: ``(spec, model in eval mode, payload)``."""
+    payload = payload or read_checkpoint(path)
+    spec = stored_pipeline(payload, path)
     try:
-        spec = load_pipeline_dict(raw, origin=f"the pipeline stored in {path}")
-        model = build_model(spec)
+        model = build_model(without_pretrained(spec))
         model.load_state_dict(payload["model"])
     except ReconError:
         raise

@@ -1,0 +1,137 @@
+"""``recon run``, ``recon train``, ``recon evaluate`` and ``recon compare``."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from rich.console import Console
+
+from ..cli import add_pipeline_args
+from ..errors import PipelineError
+
+console = Console(stderr=True, highlight=False, soft_wrap=True)
+
+
+def _training_args(p: argparse.ArgumentParser) -> None:
+    add_pipeline_args(p, required=False)
+    p.add_argument("--pipeline", dest="pipeline_option", metavar="PIPELINE", help="the same as the positional PIPELINE")
+    p.add_argument("--data", type=Path, help="dataset folder (generated there when absent); default datasets/<hash>")
+    p.add_argument("--out", type=Path, help="run folder to create; default runs/<pipeline>-<date>-<time>")
+    p.add_argument("--resume", type=Path, metavar="RUN", help="continue the run in RUN from its last checkpoint")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
+def _trainer(args: argparse.Namespace):
+    from ..config.loader import load_pipeline
+    from .datasets import dataset_root, ensure_dataset
+    from .train import resume, start
+
+    pipeline = args.pipeline_option or args.pipeline
+    if args.resume is not None:
+        if pipeline or args.overrides or args.out:
+            raise PipelineError("--resume RUN continues RUN with the pipeline stored in it; "
+                                "leave out the pipeline, --set and --out")
+        return resume(args.resume, args.data, quiet=args.quiet)
+    if not pipeline:
+        raise PipelineError("name a pipeline, e.g. `recon run --pipeline enhanced_pix2vox_cpu` "
+                            "(see `recon plugins --pipelines`), or --resume RUN")
+    spec = load_pipeline(pipeline, args.overrides)
+    root = ensure_dataset(spec, dataset_root(spec, args.data), progress=not args.quiet)
+    return start(spec, root, args.out, quiet=args.quiet)
+
+
+def _train(args: argparse.Namespace):
+    trainer = _trainer(args)
+    d = trainer.display
+    d.print(f"training '{trainer.spec.name}' on {trainer.device}: {len(trainer.train_set)} train, "
+            f"{len(trainer.val_set)} val samples from {trainer.data_root}; run folder {trainer.run.root}")
+    result = trainer.fit()
+    d.print(f"{result.stopped} after {result.epochs} epochs: best val IoU {result.best_val_iou:.4f} "
+            f"(epoch {result.best_epoch + 1}), threshold {result.threshold:.3g}; checkpoints in {result.run.root / 'checkpoints'}")
+    return trainer, result
+
+
+def _print_evaluation(written, quiet: bool) -> None:
+    if quiet:
+        return
+    r = written.report
+    m, raw, trivial = r["metrics"], r["raw"], r["trivial"]
+    console.print(
+        f"{r['split']} IoU {m['iou']:.4f} (raw {raw['iou']:.4f}) at threshold {r['threshold']:.3g} on {r['samples']} samples; "
+        f"all-empty predictor {trivial['all_empty']['iou']:.4f}, all-full predictor {trivial['all_full']['iou']:.4f}\n"
+        f"voxel accuracy {m['voxel_accuracy']:.4f}, F-Score@1% {m['fscore_1pct']:.4f}, "
+        f"Chamfer L1 {m['chamfer_l1']:.4f} (unit cube)\n"
+        f"report: {written.json} and {written.html}" + (f"; predictions: {written.predictions}" if written.predictions else "")
+    )
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    _train(args)
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ..evaluation.evaluate import evaluate_checkpoint
+
+    start = time.perf_counter()
+    trainer, result = _train(args)
+    written = evaluate_checkpoint(result.run.best, data=trainer.data_root, save_predictions=args.save_predictions,
+                                  quiet=args.quiet)
+    _print_evaluation(written, args.quiet)
+    if not args.quiet:
+        console.print(f"done in {time.perf_counter() - start:.0f} s")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from ..evaluation.evaluate import evaluate_checkpoint
+    from .run_folder import RunFolder
+
+    if (args.run is None) == (args.checkpoint is None):
+        raise PipelineError("give exactly one of --run RUN or --checkpoint CKPT")
+    checkpoint = RunFolder.existing(args.run, need="best").best if args.run is not None else args.checkpoint
+    written = evaluate_checkpoint(checkpoint, data=args.data, split=args.split, out=args.out,
+                                  save_predictions=args.save_predictions, quiet=args.quiet)
+    _print_evaluation(written, args.quiet)
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from ..evaluation.compare import compare, render
+
+    text = render(compare(args.runs), args.format)
+    if args.out:
+        args.out.write_text(text)
+        console.print(f"wrote {args.out}")
+    else:
+        print(text, end="")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="the whole job: data (when absent), training, evaluation, report")
+    _training_args(p)
+    p.add_argument("--save-predictions", action="store_true", help="also write predictions.npz")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("train", help="train a pipeline into a run folder (or --resume one)")
+    _training_args(p)
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="the standard metrics of a trained model on a split, with report.json/html")
+    p.add_argument("--run", type=Path, help="a run folder (its checkpoints/best.pt)")
+    p.add_argument("--checkpoint", type=Path, help="a checkpoint file")
+    p.add_argument("--data", type=Path, help="dataset folder; default: the one the model was trained on")
+    p.add_argument("--split", choices=["train", "val", "test"], help="default: the pipeline's eval.split (test)")
+    p.add_argument("--out", type=Path, help="folder for the report; default: the run folder")
+    p.add_argument("--save-predictions", action="store_true", help="also write predictions.npz")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("compare", help="one table of the standard metrics across runs")
+    p.add_argument("runs", nargs="+", type=Path, metavar="RUN", help="run folders or report.json files")
+    p.add_argument("--format", choices=["terminal", "markdown", "csv"], default="terminal")
+    p.add_argument("--out", type=Path, help="write the table to this file")
+    p.set_defaults(func=cmd_compare)

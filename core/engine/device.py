@@ -1,0 +1,64 @@
+"""Where training runs and in what precision: the device, autocast and the gradient scaler."""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import os
+
+import torch
+
+from ..config.schema import TrainSpec
+from ..errors import PipelineError
+
+ALLOC_CONF = "PYTORCH_CUDA_ALLOC_CONF"
+
+
+def pick_device(name: str) -> torch.device:
+    """``auto`` is CUDA when present, else the CPU; an unavailable CUDA device is a user error."""
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    try:
+        device = torch.device(name)
+    except RuntimeError as e:
+        raise PipelineError(f"train.device: {name!r} is not a device; use auto, cpu, cuda or cuda:N") from e
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise PipelineError(f"train.device is {name!r} but no CUDA GPU is available; use auto or cpu")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise PipelineError(f"train.device is {name!r} but only {torch.cuda.device_count()} GPU(s) are visible")
+        # Segments that grow in place keep fragmentation down when batch shapes vary (the val pass).
+        # It is read when the allocator starts, so it must be set before the first CUDA tensor.
+        os.environ.setdefault(ALLOC_CONF, "expandable_segments:True")
+    elif device.type != "cpu":
+        raise PipelineError(f"train.device: {name!r} is not supported; use auto, cpu, cuda or cuda:N")
+    return device
+
+
+def amp_dtype(train: TrainSpec, device: torch.device):
+    """float16 on CUDA, bfloat16 on the CPU when asked for; None means full precision."""
+    if not train.amp:
+        return None
+    if device.type == "cuda":
+        return torch.float16
+    return torch.bfloat16 if train.amp_cpu_bfloat16 else None
+
+
+def autocast(train: TrainSpec, device: torch.device):
+    dtype = amp_dtype(train, device)
+    if dtype is None:
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, dtype=dtype)
+
+
+def grad_scaler(train: TrainSpec, device: torch.device) -> torch.amp.GradScaler:
+    """A scaler that is active only for float16 (bfloat16 has float32's range and needs none)."""
+    return torch.amp.GradScaler(device.type, enabled=amp_dtype(train, device) == torch.float16)
+
+
+def free_cached_memory(device: torch.device) -> None:
+    """Give the allocator's cached blocks back between epochs, so the val pass and other
+    processes on the GPU find room."""
+    if device.type == "cuda":
+        gc.collect()
+        torch.cuda.empty_cache()

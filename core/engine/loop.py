@@ -1,0 +1,83 @@
+"""Pieces shared by the training loop and evaluation: the per-epoch data order, batches on the
+device, and the model's probabilities for a split."""
+
+from __future__ import annotations
+
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from ..config.schema import TrainSpec
+from .device import autocast
+
+
+def epoch_generator(seed: int, epoch: int) -> torch.Generator:
+    """The generator of one epoch's order and worker seeds: a function of (seed, epoch) only, so
+    a resumed run sees the very order the uninterrupted one saw."""
+    g = torch.Generator()
+    g.manual_seed(seed * 1_000_003 + epoch)
+    return g
+
+
+class EpochOrder(Sampler[int]):
+    """A permutation of ``n`` indices drawn from ``(seed, epoch)``, from position ``start`` on."""
+
+    def __init__(self, n: int, seed: int, epoch: int, start: int = 0):
+        self.order = torch.randperm(n, generator=epoch_generator(seed, epoch)).tolist()[start:]
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self.order)
+
+    def __len__(self) -> int:
+        return len(self.order)
+
+
+def make_loader(dataset: Dataset, batch_size: int, workers: int, *, seed: int = 0, epoch: int = 0,
+                shuffle: bool = False, start: int = 0, drop_last: bool = False) -> DataLoader:
+    from ..data import collate_views
+
+    kw: dict[str, Any] = {}
+    if shuffle:
+        kw["sampler"] = EpochOrder(len(dataset), seed, epoch, start)
+        # Worker seeds (and so the augmentation) come from the same (seed, epoch) generator.
+        kw["generator"] = epoch_generator(seed, epoch)
+    return DataLoader(dataset, batch_size=batch_size, num_workers=workers, collate_fn=collate_views,
+                      drop_last=drop_last, **kw)
+
+
+def to_device(batch: dict, device: torch.device) -> dict:
+    return {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}
+
+
+def forward(model: torch.nn.Module, batch: dict, train: TrainSpec, device: torch.device):
+    """The model's logits for a batch on ``device``, under the run's autocast, as float32."""
+    masks = batch.get("masks") if getattr(model.encoder, "uses_masks", False) else None
+    with autocast(train, device):
+        out = model(batch["images"], batch["views"], masks=masks)
+    return out.logits.float()
+
+
+@torch.inference_mode()
+def predict(model: torch.nn.Module, loader: DataLoader, train: TrainSpec, device: torch.device,
+            views: Sequence[str] | None = None) -> Iterator[tuple[dict, np.ndarray, torch.Tensor]]:
+    """``(batch, probabilities [B, R, R, R] float32 numpy, logits on the device)`` for each batch.
+
+    ``views`` keeps only those views of each batch (evaluation by number of views).
+    """
+    model.eval()
+    for batch in loader:
+        batch = to_device(batch, device)
+        if views is not None:
+            batch = select_views(batch, views)
+        logits = forward(model, batch, train, device)
+        yield batch, torch.sigmoid(logits).cpu().numpy(), logits
+
+
+def select_views(batch: dict, views: Sequence[str]) -> dict:
+    index = [list(batch["views"]).index(v) for v in views]
+    out = dict(batch, views=tuple(views), images=batch["images"][:, index])
+    if torch.is_tensor(batch.get("masks")):
+        out["masks"] = batch["masks"][:, index]
+    return out

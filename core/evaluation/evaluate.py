@@ -1,0 +1,238 @@
+"""Evaluation of a trained model on one split: the standard metrics of CONVENTIONS.md (all from
+:mod:`.metrics`), after the post-processing chain and on the raw output, with the trivial
+predictors beside them.
+
+The threshold is the pipeline's ``eval.threshold``; ``val`` means the best of ``eval.sweep`` on
+the validation split, with the post-processing chain applied (what the pipeline outputs), and
+never on the split being reported unless that split is ``val`` itself.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+import torch
+
+from ..config.schema import PipelineSpec
+from ..engine.datasets import open_split
+from ..engine.loop import make_loader, predict
+from ..model.builder import PostprocChain, build_postproc
+from .metrics import MetricAccumulator, binarize, classification_scores, confusion_matrix, iou
+from .thresholds import ThresholdSweep, choose_threshold
+
+
+@dataclass
+class Example:
+    """A sample drawn in report.html: its views, ground truth and reconstruction."""
+
+    id: str
+    kind: str
+    iou: float
+    truth: np.ndarray
+    occupancy: np.ndarray
+
+
+@dataclass
+class Evaluation:
+    report: dict[str, Any]
+    ids: list[str] = field(default_factory=list)
+    occupancy: Optional[np.ndarray] = None  # bool [N, R, R, R], after post-processing
+    probabilities: Optional[np.ndarray] = None  # float16 [N, R, R, R], before it
+    examples: list[Example] = field(default_factory=list)
+
+
+def _loader(spec: PipelineSpec, root: Path, split: str):
+    return make_loader(open_split(spec, root, split), spec.eval.batch_size, spec.data.num_workers)
+
+
+def val_threshold(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: torch.device,
+                  chain: Optional[PostprocChain] = None) -> tuple[float, dict[float, float]]:
+    """The threshold of ``eval.sweep`` with the best mean IoU on the *validation* split, after
+    the post-processing chain; returns it and the sweep."""
+    chain = chain or build_postproc(spec)
+    ious: dict[float, list[np.ndarray]] = {t: [] for t in spec.eval.sweep}
+    for batch, probs, _ in predict(model, _loader(spec, root, "val"), spec.train, device):
+        gt = batch["voxels"].cpu().numpy() > 0.5
+        for t in ious:
+            ious[t].append(iou(chain(probs, t), gt))
+    sweep = {t: float(np.concatenate(v).mean()) for t, v in ious.items()}
+    return choose_threshold(sweep), sweep
+
+
+def _summary(acc: MetricAccumulator, threshold: float) -> dict[str, Any]:
+    return {**acc.compute(), "threshold": threshold}
+
+
+class ExamplePicker:
+    """The first sample of each shape kind, then the next ones, until ``count`` are kept."""
+
+    def __init__(self, count: int):
+        self.count = count
+        self.kept: list[Example] = []
+        self.spare: list[Example] = []
+
+    def offer(self, example_of, ids: Sequence[str], kinds: Sequence[str]) -> None:
+        seen = {e.kind for e in self.kept}
+        for i, (sid, kind) in enumerate(zip(ids, kinds)):
+            if len(self.kept) >= self.count:
+                return
+            if kind not in seen:
+                self.kept.append(example_of(i))
+                seen.add(kind)
+            elif len(self.spare) < self.count:
+                self.spare.append(example_of(i))
+
+    def examples(self) -> list[Example]:
+        return (self.kept + self.spare)[: self.count]
+
+
+def evaluate(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: torch.device, *,
+             split: str = "test", threshold: float, keep_predictions: bool = False) -> Evaluation:
+    """Every metric of the split at ``threshold``: after the chain (``metrics``), raw (``raw``),
+    the sweep, per kind, per number of views, and the trivial predictors."""
+    start = time.perf_counter()
+    chain = build_postproc(spec)
+    post, raw = MetricAccumulator(), MetricAccumulator()
+    raw_sweep = ThresholdSweep(spec.eval.sweep)
+    post_sweep: dict[float, list[np.ndarray]] = {t: [] for t in spec.eval.sweep}
+    trivial = {"all_empty": [], "all_full": []}
+    trivial_confusion = {k: np.zeros((2, 2), np.int64) for k in trivial}
+    ids, occupancy, probabilities = [], [], []
+    picker = ExamplePicker(spec.eval.report_samples)
+    for batch, probs, _ in predict(model, _loader(spec, root, split), spec.train, device):
+        gt = batch["voxels"].cpu().numpy() > 0.5
+        occ = chain(probs, threshold)
+        post.update(occ, gt, ids=batch["ids"], kinds=batch["kinds"])
+        raw.update(binarize(probs, threshold), gt, ids=batch["ids"], kinds=batch["kinds"])
+        raw_sweep.update(probs, gt)
+        for t in post_sweep:
+            post_sweep[t].append(iou(occ if t == threshold else chain(probs, t), gt))
+        for name, fill in (("all_empty", False), ("all_full", True)):
+            constant = np.full_like(gt, fill)
+            trivial[name].append(iou(constant, gt))
+            trivial_confusion[name] += confusion_matrix(constant, gt)
+        sample_iou = iou(occ, gt)
+        picker.offer(lambda i: Example(batch["ids"][i], batch["kinds"][i], float(sample_iou[i]), gt[i], occ[i]),
+                     batch["ids"], batch["kinds"])
+        ids += batch["ids"]
+        if keep_predictions:
+            occupancy.append(occ)
+            probabilities.append(probs.astype(np.float16))
+
+    metrics = _summary(post, threshold)
+    report = {
+        "split": split,
+        "samples": metrics["samples"],
+        "threshold": threshold,
+        "postproc": repr(chain),
+        "metrics": metrics,
+        "raw": _summary(raw, threshold),
+        "confusion": metrics["confusion"],
+        "per_kind": metrics["per_kind"],
+        "per_views": per_views(model, spec, root, device, split, threshold, chain, metrics["iou"]),
+        "sweep": {
+            "raw": {str(t): v for t, v in raw_sweep.compute().items()},
+            "postproc": {str(t): float(np.concatenate(v).mean()) for t, v in post_sweep.items()},
+        },
+        "trivial": {
+            name: {"iou": float(np.concatenate(v).mean()),
+                   "voxel_accuracy": classification_scores(trivial_confusion[name])["accuracy"]}
+            for name, v in trivial.items()
+        },
+    }
+    report["seconds"] = time.perf_counter() - start
+    return Evaluation(
+        report, ids,
+        np.concatenate(occupancy) if keep_predictions else None,
+        np.concatenate(probabilities) if keep_predictions else None,
+        picker.examples(),
+    )
+
+
+def per_views(model, spec: PipelineSpec, root: Path, device: torch.device, split: str, threshold: float,
+              chain: PostprocChain, full_iou: float) -> dict[str, dict[str, Any]]:
+    """IoU after the chain with the first k of the pipeline's views, k = 1..V.
+
+    A fuser that serves only the views it was trained on (``any_views`` false) is evaluated with
+    all of them only.
+    """
+    views = list(spec.data.views)
+    out = {str(len(views)): {"views": views, "iou": full_iou}}
+    if not getattr(model.fuser, "any_views", False):
+        return out
+    for k in range(1, len(views)):
+        ious = [iou(chain(probs, threshold), batch["voxels"].cpu().numpy() > 0.5)
+                for batch, probs, _ in predict(model, _loader(spec, root, split), spec.train, device, views[:k])]
+        out[str(k)] = {"views": views[:k], "iou": float(np.concatenate(ious).mean())}
+    return dict(sorted(out.items(), key=lambda kv: int(kv[0])))
+
+
+def resolve_threshold(model, spec: PipelineSpec, payload: dict[str, Any], root: Path,
+                      device: torch.device) -> dict[str, Any]:
+    """``{threshold, source, val_sweep}``: the declared threshold, the one chosen on val and stored
+    in the checkpoint, or one chosen on val now."""
+    declared = spec.eval.threshold
+    if declared != "val":
+        return {"threshold": float(declared), "source": "pipeline", "val_sweep": None}
+    if payload.get("threshold_source") == "val" and payload.get("val_sweep_of") == list(spec.eval.sweep):
+        return {"threshold": float(payload["threshold"]), "source": "val", "val_sweep": payload.get("val_sweep")}
+    t, sweep = val_threshold(model, spec, root, device)
+    return {"threshold": t, "source": "val", "val_sweep": {str(k): v for k, v in sweep.items()}}
+
+
+@dataclass
+class Written:
+    report: dict[str, Any]
+    json: Path
+    html: Path
+    predictions: Optional[Path]
+
+
+def output_paths(out: Path, split: str) -> tuple[Path, Path, Path]:
+    """report.json, report.html, predictions.npz; another split than test gets a suffix, so
+    evaluating val never overwrites the test report."""
+    stem = "report" if split == "test" else f"report-{split}"
+    pred = "predictions" if split == "test" else f"predictions-{split}"
+    return out / f"{stem}.json", out / f"{stem}.html", out / f"{pred}.npz"
+
+
+def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split: Optional[str] = None,
+                        out: Optional[Path] = None, save_predictions: bool = False,
+                        quiet: bool = False) -> Written:
+    """Evaluate a checkpoint and write its report (and predictions) into ``out``: by default the
+    run folder the checkpoint belongs to, else the checkpoint's folder."""
+    from ..engine.checkpoint import load_model, read_checkpoint
+    from ..engine.datasets import dataset_root, ensure_dataset
+    from ..engine.device import pick_device
+    from ..engine.run_folder import RunFolder
+    from ..outputs.report import write_html_report, write_json
+
+    checkpoint = Path(checkpoint)
+    payload = read_checkpoint(checkpoint)
+    spec, model, payload = load_model(checkpoint, payload)
+    split = split or spec.eval.split
+    device = pick_device(spec.train.device)
+    model.to(device)
+    root = Path(data) if data is not None else Path(payload.get("data_root") or dataset_root(spec))
+    ensure_dataset(spec, root, progress=not quiet)
+    run = checkpoint.parent.parent if checkpoint.parent.name == "checkpoints" else None
+    run = RunFolder(run) if run is not None and (run / "pipeline.yaml").is_file() else None
+    out = Path(out) if out is not None else (run.root if run else checkpoint.parent)
+    out.mkdir(parents=True, exist_ok=True)
+
+    chosen = resolve_threshold(model, spec, payload, root, device)
+    result = evaluate(model, spec, root, device, split=split, threshold=chosen["threshold"],
+                      keep_predictions=save_predictions)
+    report = {"pipeline": spec.name, "checkpoint": str(checkpoint), "run": str(run.root) if run else None,
+              "dataset": str(root), "epoch": payload.get("epoch"), "threshold_info": chosen, **result.report}
+    json_path, html_path, pred_path = output_paths(out, split)
+    write_json(report, json_path)
+    write_html_report(report, run.read_metrics() if run else [], result.examples, root, spec.data.views, html_path)
+    if save_predictions:
+        np.savez_compressed(pred_path, ids=np.array(result.ids), occupancy=result.occupancy,
+                            probabilities=result.probabilities)
+    return Written(report, json_path, html_path, pred_path if save_predictions else None)
