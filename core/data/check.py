@@ -12,7 +12,7 @@ from ..geometry import VIEW_NAMES, ViewError, check_views, project_mask, resize_
 from . import layout
 from .split import SPLITS
 
-MIN_IOU = 0.9  # a mask this far from its voxels' projection is a wrong mask, not a rough one
+MIN_IOU = 0.85  # a flipped or swapped view scores far lower; coarse grids (32^3) score above it
 
 
 @dataclass(frozen=True)
