@@ -62,23 +62,32 @@ class Reconstruction:
         return {v: self.images[v].notes for v in self.views}
 
 
-def declared_threshold(spec, payload: Mapping) -> float:
-    """The threshold chosen on validation and stored at training, else the pipeline's numeric one, else 0.5."""
+def declared_threshold(spec, payload: Mapping) -> tuple[float, str]:
+    """The threshold ``recon evaluate`` binarises at, and where it comes from, without the dataset:
+    a number in the pipeline's ``eval.threshold`` wins; for ``val``, the one chosen on the
+    validation split and stored in the checkpoint (by training), else 0.5."""
+    declared = spec.eval.threshold
+    if declared != "val":
+        return float(declared), "the pipeline's eval.threshold"
     if isinstance(payload.get("threshold"), (int, float)):
-        return float(payload["threshold"])
-    return float(spec.eval.threshold) if isinstance(spec.eval.threshold, (int, float)) else 0.5
+        source = payload.get("threshold_source", "val")
+        how = "after post-processing" if source == "val" else "on the raw output, during training"
+        return float(payload["threshold"]), f"chosen on the validation split {how}"
+    return 0.5, "the default (the checkpoint stores no threshold chosen on validation)"
 
 
 class ReconstructionPipeline:
     """Images of an object's views to a voxel grid, with the checkpoint's own preprocessing and post-processing."""
 
-    def __init__(self, spec, model, threshold: float, *, aspect: Aspect = "pad", source: str = "<model>"):
+    def __init__(self, spec, model, threshold: float, *, aspect: Aspect = "pad", source: str = "<model>",
+                 threshold_source: str = "given"):
         if model.encoder.uses_masks:
             raise ShapeError(
                 f"the model in {source} has encoder {model.encoder.name!r}, which reads the views' silhouettes; "
                 "reconstruction from images alone needs an encoder that reads images only"
             )
         self.spec, self.model, self.threshold, self.aspect, self.source = spec, model.eval(), threshold, aspect, source
+        self.threshold_source = threshold_source
         self.postproc = build_postproc(spec)
         self.image_size = spec.data.image_size
         self.trained_views = tuple(spec.data.views)
@@ -89,8 +98,8 @@ class ReconstructionPipeline:
                         device: Union[str, torch.device] = "cpu") -> "ReconstructionPipeline":
         payload = read_checkpoint(path)
         spec, model, payload = load_model(path, payload)
-        chosen = declared_threshold(spec, payload) if threshold is None else float(threshold)
-        return cls(spec, model.to(device), chosen, aspect=aspect, source=str(path))
+        chosen, how = declared_threshold(spec, payload) if threshold is None else (float(threshold), "given")
+        return cls(spec, model.to(device), chosen, aspect=aspect, source=str(path), threshold_source=how)
 
     # Inputs ----------------------------------------------------------------------------------
 
@@ -276,6 +285,7 @@ def benchmark(checkpoint: Union[str, Path], views_dir: Optional[Path] = None, re
         stacked = torch.stack([prepared.tensor] * batch)
         figures = {
             "end_to_end_s": _timed(end_to_end, repeats),
+            "reconstruct_s": _timed(lambda: pipe.reconstruct(views), repeats),
             "model_and_postproc_s": _timed(model_only, repeats),
             "encoder_s": _timed(encoder, repeats),
             "batch_per_sample_s": _timed(lambda: pipe.run(stacked, prepared.views), repeats) / batch,
@@ -290,6 +300,7 @@ def _print_benchmark(figures: dict[str, float], checkpoint, batch: int, formats:
     print(f"checkpoint {checkpoint}, torch threads {torch.get_num_threads()}, batch {batch}, writing {','.join(formats)}")
     rows = [
         ("end to end, one sample (decode, preprocess, model, postproc, write)", figures["end_to_end_s"]),
+        ("  of which reconstruct() without writing", figures["reconstruct_s"]),
         ("model + postproc, one sample", figures["model_and_postproc_s"]),
         ("bare encoder, same 5 images", enc),
         (f"model + postproc per sample, batch of {batch}", figures["batch_per_sample_s"]),

@@ -29,10 +29,13 @@ def _reconstruct(args: argparse.Namespace) -> int:
     from .reconstruct import ReconstructionPipeline, samples_in, views_from_files
 
     formats = parse_formats(args.format)
-    pipe = ReconstructionPipeline.from_checkpoint(args.checkpoint, threshold=args.threshold, aspect=args.aspect)
+    from .engine.device import pick_device
+
+    pipe = ReconstructionPipeline.from_checkpoint(args.checkpoint, threshold=args.threshold, aspect=args.aspect,
+                                                  device=pick_device(args.device))
     console.print(f"[dim]model from {escape(str(args.checkpoint))}: views {', '.join(pipe.trained_views)}, "
                   f"{pipe.image_size} px, {pipe.model.resolution}^3, postproc {pipe.postproc!r}, "
-                  f"threshold {pipe.threshold:g}[/dim]", highlight=False)
+                  f"threshold {pipe.threshold:g} ({pipe.threshold_source})[/dim]", highlight=False)
     if args.views:
         samples = [("sample", views_from_files(args.views))]
     else:
@@ -77,6 +80,7 @@ def register(subparsers) -> None:
     p.add_argument("--aspect", choices=["pad", "crop"], default="pad",
                    help="non-square images: pad on their border colour (default) or centre-crop")
     p.add_argument("--batch-size", type=int, default=8, help="samples per forward pass in batch mode")
+    p.add_argument("--device", default="cpu", help="cpu (default), auto, cuda or cuda:N")
     p.add_argument("-v", "--verbose", action="store_true", help="describe every sample in batch mode")
     p.set_defaults(func=_reconstruct)
 

@@ -160,6 +160,9 @@ class Handler(BaseHTTPRequestHandler):
             self._json(e.status, {"error": str(e)})
         except ReconError as e:  # an image or view set the model refuses: the visitor can fix it
             self._json(HTTPStatus.BAD_REQUEST, {"error": str(e)})
+        except Exception:  # a bug: answer, then let the server log the traceback
+            self._json(HTTPStatus.INTERNAL_SERVER_ERROR, {"error": "internal error; the server's log has the traceback"})
+            raise
 
     def _body(self) -> bytes:
         try:

@@ -17,6 +17,7 @@ from recon.core.data import layout
 from recon.core.data.dataset import MultiViewDataset
 from recon.core.data.generator import Settings, generate_sample
 from recon.core.engine.checkpoint import save_checkpoint
+from recon.core.evaluation.evaluate import evaluate
 from recon.core.geometry import VIEW_NAMES
 from recon.core.outputs.binvox import read_binvox
 from recon.core.outputs.export import FORMATS, HTML_FILE, write_outputs
@@ -24,7 +25,7 @@ from recon.core.reconstruct import ReconstructionPipeline, benchmark, samples_in
 
 TINY = [
     "data.image_size=32", "data.resolution=32", "model.decoder.params.resolution=32",
-    "model.decoder.params.hidden=32", "model.fuser.params.hidden=16",
+    "model.decoder.params.hidden=32", "model.fuser.params.hidden=16", "data.num_workers=0",
 ]
 
 
@@ -104,9 +105,23 @@ def test_matches_the_model_run_directly_on_the_dataset_tensors(pipe, fixed_ckpt,
     assert rec.notes == {v: [] for v in VIEW_NAMES}  # 32 px RGB PNGs: used as given
 
 
-def test_the_stored_threshold_is_used_and_can_be_overridden(any_ckpt):
-    assert ReconstructionPipeline.from_checkpoint(any_ckpt).threshold == 0.45
+def test_matches_what_recon_evaluate_computed_for_the_samples(pipe, dataset):
+    result = evaluate(pipe.model, pipe.spec, dataset, torch.device("cpu"), split="test", threshold=pipe.threshold,
+                      keep_predictions=True)
+    for i, (name, views) in enumerate(samples_in(dataset)):
+        rec = pipe.reconstruct(views, name)
+        assert result.ids[i] == name
+        np.testing.assert_allclose(rec.probabilities, result.probabilities[i], atol=1e-3)  # stored as float16
+        assert (rec.occupancy == result.occupancy[i]).all()
+
+
+def test_the_threshold_is_the_one_evaluation_uses(any_ckpt, workdir):
+    pipe = ReconstructionPipeline.from_checkpoint(any_ckpt)  # eval.threshold 'val': the stored choice
+    assert pipe.threshold == 0.45 and "validation" in pipe.threshold_source
     assert ReconstructionPipeline.from_checkpoint(any_ckpt, threshold=0.2).threshold == 0.2
+    spec = load_pipeline("enhanced_pix2vox_cpu", TINY + ["eval.threshold=0.3"])
+    declared = save_checkpoint(workdir / "declared.pt", spec=spec, model=build_model(spec), threshold=0.45)
+    assert ReconstructionPipeline.from_checkpoint(declared).threshold == 0.3  # a number in the pipeline wins
 
 
 def test_a_list_is_taken_in_the_trained_order_and_arrays_work(pipe, dataset):
