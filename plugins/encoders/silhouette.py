@@ -12,7 +12,6 @@ from typing import Literal, Optional
 import numpy as np
 import torch
 from pydantic import Field
-from torch import nn
 
 from recon.core import BuildContext, Encoder, FeatureSpec, Params, hookimpl
 from recon.core.geometry import resize_mask

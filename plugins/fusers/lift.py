@@ -13,12 +13,12 @@ from typing import Literal, Optional
 import torch
 import torch.nn.functional as F
 from pydantic import Field
-from torch import nn
 
 from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, hookimpl
 from recon.core.geometry import VIEW_NAMES, sampling_grid
 
 Statistic = Literal["mean", "max", "min", "attention"]
+_REDUCE = {"mean": torch.mean, "max": torch.amax, "min": torch.amin}
 
 
 class LiftParams(Params):
@@ -67,16 +67,13 @@ class LiftFuser(Fuser):
         volumes = self.lift(features, views)
         stats, weights = [], None
         for statistic in self.fusion:
-            if statistic == "mean":
-                stats.append(volumes.mean(dim=1))
-            elif statistic == "max":
-                stats.append(volumes.amax(dim=1))
-            elif statistic == "min":
-                stats.append(volumes.amin(dim=1))
-            else:
-                weights = self.score(volumes.flatten(0, 1)).unflatten(0, volumes.shape[:2]).softmax(dim=1)
+            if statistic == "attention":
+                scores = self.score(volumes.flatten(0, 1)).unflatten(0, volumes.shape[:2])  # [B, V, 1, R', R', R']
+                weights = scores.softmax(dim=1)
                 stats.append((volumes * weights).sum(dim=1))
-                weights = weights.squeeze(2)  # [B, V, R', R', R']
+                weights = weights.squeeze(2)
+            else:
+                stats.append(_REDUCE[statistic](volumes, dim=1))
         fused = torch.cat(stats, dim=1) if len(stats) > 1 else stats[0]
         if self.project is not None:
             fused = self.project(fused)
