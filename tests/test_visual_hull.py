@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from recon.core import build_model, load_pipeline
+from recon.core.data.dataset import normalize
 from recon.core.data.generator import Settings, generate_sample
 from recon.core.data.spec import SHAPE_KINDS
 from recon.core.evaluation.metrics import iou
@@ -102,24 +103,22 @@ def test_iou_matches_plain_numpy(samples):
 
 
 def test_segmenting_a_flat_background_finds_the_object():
-    mean, std = torch.tensor([0.485, 0.456, 0.406])[:, None, None], torch.tensor([0.229, 0.224, 0.225])[:, None, None]
-    rgb = torch.empty(3, 32, 32)
-    rgb[:] = torch.tensor([0.2, 0.6, 0.3])[:, None, None]
+    rgb = torch.empty(3, 32, 32, dtype=torch.uint8)
+    rgb[:] = torch.tensor([50, 150, 80], dtype=torch.uint8)[:, None, None]
     truth = torch.zeros(32, 32, dtype=torch.bool)
     truth[8:20, 5:27] = True
-    rgb[:, truth] = torch.tensor([0.9, 0.1, 0.5])[:, None]
-    np.testing.assert_array_equal(segment(((rgb - mean) / std)[None], 0.1)[0].numpy(), truth.numpy())
+    rgb[:, truth] = torch.tensor([230, 25, 130], dtype=torch.uint8)[:, None]
+    np.testing.assert_array_equal(segment(normalize(rgb)[None], 0.1)[0].numpy(), truth.numpy())
 
 
 def test_the_image_source_carves_from_the_images(samples):
     model = hull_model(SIZE, "model.encoder.params.source=image")
-    mean, std = np.array([0.485, 0.456, 0.406]), np.array([0.229, 0.224, 0.225])
     flat = [s for s in samples if s.meta["background"] == "flat"]
     assert flat
     for s in flat:
-        images = torch.from_numpy(np.stack([(s.images[v] / 255.0 - mean) / std for v in VIEW_NAMES])).float()
+        images = normalize(torch.from_numpy(np.stack([s.images[v] for v in VIEW_NAMES])).permute(0, 3, 1, 2))
         with torch.no_grad():
-            logits = model(images.permute(0, 3, 1, 2)[None], VIEW_NAMES).logits
+            logits = model(images[None], VIEW_NAMES).logits
         pred = (torch.sigmoid(logits) >= 0.5)[0].numpy()
         truth = visual_hull(s.masks, R)
         assert np.logical_and(pred, truth).sum() / np.logical_or(pred, truth).sum() > 0.95, s.id

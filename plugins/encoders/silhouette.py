@@ -14,10 +14,8 @@ import torch
 from pydantic import Field
 
 from recon.core import BuildContext, Encoder, FeatureSpec, Params, hookimpl
+from recon.core.data.dataset import denormalize
 from recon.core.geometry import resize_mask
-
-# The dataset normalises images with ImageNet's mean and std; colour distances are read in RGB.
-_IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
 class SilhouetteParams(Params):
@@ -35,10 +33,10 @@ def segment(images: torch.Tensor, tolerance: float) -> torch.Tensor:
     A simple rule: right on flat backgrounds, and a reference for how much a real segmenter
     must do on the textured ones.
     """
-    border = torch.cat([images[..., 0, :], images[..., -1, :], images[..., 1:-1, 0], images[..., 1:-1, -1]], dim=-1)
+    rgb = denormalize(images)
+    border = torch.cat([rgb[..., 0, :], rgb[..., -1, :], rgb[..., 1:-1, 0], rgb[..., 1:-1, -1]], dim=-1)
     background = border.median(dim=-1).values[..., None, None]
-    std = images.new_tensor(_IMAGENET_STD)[:, None, None]
-    return ((images - background) * std).norm(dim=1) > tolerance
+    return (rgb - background).norm(dim=1) > tolerance
 
 
 class SilhouetteEncoder(Encoder):
