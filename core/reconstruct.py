@@ -42,6 +42,7 @@ class Prepared:
     views: tuple[str, ...]
     images: dict[str, LoadedImage]  # uint8 RGB at the model's image size, with notes on what was done
     tensor: torch.Tensor  # [V, 3, H, W], ImageNet-normalised
+    ignored: tuple[str, ...] = ()  # views given that the model cannot take
 
 
 @dataclass
@@ -55,6 +56,7 @@ class Reconstruction:
     weights: Optional[dict[str, float]]  # the fuser's weight per view (None for a fuser without weights)
     threshold: float
     images: dict[str, LoadedImage] = field(repr=False, default_factory=dict)
+    ignored: tuple[str, ...] = ()  # views given that the model cannot take (untrained, fixed-view fuser)
 
     @property
     def notes(self) -> dict[str, list[str]]:
@@ -122,6 +124,10 @@ class ReconstructionPipeline:
     def prepare(self, views: ViewsLike, name: str = "sample") -> Prepared:
         """Read, check and preprocess one sample's views; the view set is checked against the fuser."""
         named = self.named_views(views, where=name)
+        # A dataset folder holds all five views; a fixed-view fuser trained on fewer takes only its own.
+        ignored = () if self.model.fuser.any_views else tuple(
+            v for v in VIEW_NAMES if v in named and v not in self.trained_views)
+        named = {v: s for v, s in named.items() if v not in ignored}
         # The trained order first (a fixed-view fuser needs it), then any others in the conventions' order.
         extra = tuple(v for v in VIEW_NAMES if v in named and v not in self.trained_views)
         order = tuple(v for v in self.trained_views if v in named) + extra
@@ -140,7 +146,7 @@ class ReconstructionPipeline:
             images[view] = fit_square(src, self.image_size, self.aspect)
         # The training loader's normalisation, on the same uint8 [V, 3, H, W] layout.
         tensor = normalize(torch.from_numpy(np.stack([images[v].rgb for v in order])).permute(0, 3, 1, 2))
-        return Prepared(name, order, images, tensor)
+        return Prepared(name, order, images, tensor, ignored)
 
     # The model -------------------------------------------------------------------------------
 
@@ -158,8 +164,9 @@ class ReconstructionPipeline:
         probs, occupancy, weights = self.run(torch.stack([p.tensor for p in batch]), views)
         out = []
         for i, p in enumerate(batch):
-            w = None if weights is None else {v: float(x) for v, x in zip(views, weights[i].reshape(len(views), -1).mean(1))}
-            out.append(Reconstruction(p.name, views, probs[i], occupancy[i], w, self.threshold, p.images))
+            # One number per view, also from fusers that weigh each voxel or channel ([B, V, ...]).
+            w = None if weights is None else dict(zip(views, weights[i].reshape(len(views), -1).mean(1).tolist()))
+            out.append(Reconstruction(p.name, views, probs[i], occupancy[i], w, self.threshold, p.images, p.ignored))
         return out
 
     def reconstruct(self, views: ViewsLike, name: str = "sample") -> Reconstruction:
@@ -259,8 +266,11 @@ def _synthetic_sample(pipe: ReconstructionPipeline, folder: Path) -> dict[str, P
     return views_in_folder(folder / layout.SAMPLES / sample.id)
 
 
+BENCH_FORMATS = ("npy", "binvox", "obj", "html")
+
+
 def benchmark(checkpoint: Union[str, Path], views_dir: Optional[Path] = None, repeats: int = 5,
-              batch: int = 8, formats: Sequence[str] = ("npy", "binvox", "obj", "html")) -> dict[str, float]:
+              batch: int = 8, formats: Sequence[str] = BENCH_FORMATS) -> dict[str, float]:
     """End-to-end time of one 5-view sample (decode, preprocess, model, post-process, write)
     against the bare encoder on the same tensors, and batch throughput; all in this process."""
     from .outputs.export import write_outputs
@@ -290,7 +300,7 @@ def benchmark(checkpoint: Union[str, Path], views_dir: Optional[Path] = None, re
             "encoder_s": _timed(encoder, repeats),
             "batch_per_sample_s": _timed(lambda: pipe.run(stacked, prepared.views), repeats) / batch,
         }
-        many = [("s%d" % i, views) for i in range(batch)]
+        many = [(f"s{i}", views) for i in range(batch)]
         figures["batch_pipeline_per_sample_s"] = _timed(lambda: list(pipe.reconstruct_many(many, batch)), repeats) / batch
     return figures
 
@@ -319,8 +329,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--batch", type=int, default=8)
     args = parser.parse_args(argv)
-    formats = ("npy", "binvox", "obj", "html")
-    _print_benchmark(benchmark(args.bench, args.views_dir, args.repeats, args.batch, formats), args.bench, args.batch, formats)
+    figures = benchmark(args.bench, args.views_dir, args.repeats, args.batch)
+    _print_benchmark(figures, args.bench, args.batch, BENCH_FORMATS)
     return 0
 
 

@@ -22,6 +22,9 @@ def _describe(rec, out: Path, files) -> None:
         weight = "" if rec.weights is None else f"weight {rec.weights[view]:.3f}  "
         notes = "; ".join(rec.images[view].notes) or "used as given"
         console.print(f"  {view:<6} {weight}[dim]{escape(notes)}[/dim]", highlight=False)
+    if rec.ignored:
+        console.print(f"  [yellow]ignored view(s) {', '.join(rec.ignored)}: the model's fuser takes only "
+                      "the views it was trained on[/yellow]")
     console.print(f"  [dim]wrote {', '.join(files)}[/dim]", highlight=False)
 
 

@@ -163,6 +163,13 @@ def test_fewer_views_are_refused_where_the_fuser_does_not(pipe, dataset, tmp_pat
         pipe.reconstruct(views, name)
 
 
+def test_views_a_fixed_view_fuser_was_not_trained_on_are_ignored_and_said(dataset, workdir):
+    spec = load_pipeline("enhanced_pix2vox_cpu", TINY + ["data.views=[front,left,top]"])
+    ckpt = save_checkpoint(workdir / "three.pt", spec=spec, model=build_model(spec))
+    rec = ReconstructionPipeline.from_checkpoint(ckpt).reconstruct(samples_in(sample_dir(dataset))[0][1])
+    assert rec.views == ("front", "left", "top") and rec.ignored == ("right", "back")
+
+
 # Outputs ----------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("mesh", ["blocky", "smooth"])

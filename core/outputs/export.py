@@ -88,7 +88,8 @@ def summary(rec: "Reconstruction", files: Sequence[str]) -> dict:
     return {
         "name": rec.name, "views": list(rec.views), "threshold": rec.threshold,
         "resolution": int(rec.occupancy.shape[0]), "occupied_voxels": int(rec.occupancy.sum()),
-        "fusion_weights": rec.weights, "preprocessing": rec.notes, "files": sorted(files),
+        "fusion_weights": rec.weights, "preprocessing": rec.notes, "ignored_views": list(rec.ignored),
+        "files": sorted(files),
     }
 
 
