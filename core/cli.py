@@ -18,7 +18,7 @@ console = Console()
 err_console = Console(stderr=True)
 
 # The wings that add commands, each through its own ``register(subparsers)``.
-COMMAND_MODULES: tuple[str, ...] = ("recon.core.bench", "recon.core.engine.cli", "recon.core.reconstruct_cli")
+COMMAND_MODULES: tuple[str, ...] = ("recon.core.data.cli", "recon.core.bench", "recon.core.engine.cli", "recon.core.reconstruct_cli")
 
 
 def add_pipeline_args(parser: argparse.ArgumentParser, required: bool = True) -> None:
