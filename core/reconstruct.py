@@ -245,14 +245,15 @@ def samples_in(root: Union[str, Path]) -> list[tuple[str, dict[str, Path]]]:
 # The benchmark ---------------------------------------------------------------------------------
 
 def _timed(fn: Callable[[], object], repeats: int) -> float:
-    """The median wall time of ``fn`` in seconds, after one warm-up call."""
+    """The best wall time of ``fn`` in seconds, after one warm-up call: on a shared machine the
+    minimum is the figure least disturbed by other processes."""
     fn()
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
         fn()
         times.append(time.perf_counter() - start)
-    return float(np.median(times))
+    return min(times)
 
 
 def _synthetic_sample(pipe: ReconstructionPipeline, folder: Path) -> dict[str, Path]:
