@@ -93,6 +93,11 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
+    with path.open("rb") as f:
+        magic = f.read(4)
+    # torch.save writes a zip archive; older ones a bare pickle (protocol 2+ starts with 0x80).
+    if magic[:4] != b"PK\x03\x04" and magic[:1] != b"\x80":
+        raise CheckpointError(f"{path} is not a checkpoint: it is neither a torch zip archive nor a pickle")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:
