@@ -62,3 +62,17 @@ def free_cached_memory(device: torch.device) -> None:
     if device.type == "cuda":
         gc.collect()
         torch.cuda.empty_cache()
+
+
+def fast_layout(model: torch.nn.Module, device: torch.device) -> torch.nn.Module:
+    """Conv3d weights in channels-last order on the CPU.
+
+    oneDNN then runs the backward pass too; in the default layout PyTorch falls back to a slow
+    kernel for few-channel 32^3 and 64^3 layers (measured: 8.5 s against 0.18 s for one
+    8->4-channel 32^3 layer, batch 16), which made the decoder cost more than the ResNet.
+    """
+    if device.type == "cpu":
+        for module in model.modules():
+            if isinstance(module, torch.nn.Conv3d):
+                module.to(memory_format=torch.channels_last_3d)
+    return model

@@ -31,7 +31,7 @@ from ..model.builder import build_loss, build_model
 from .checkpoint import (read_checkpoint, rng_state, save_checkpoint, set_rng_state, stored_pipeline,
                          update_checkpoint, without_pretrained)
 from .datasets import open_split
-from .device import free_cached_memory, grad_scaler, pick_device
+from .device import fast_layout, free_cached_memory, grad_scaler, pick_device
 from .loop import forward, make_loader, predict, to_device
 from .progress import TrainingDisplay
 from .run_folder import RunFolder
@@ -120,7 +120,7 @@ class Trainer:
 
             random.seed(t.seed)
         # A resumed model's weights come from the checkpoint, not from a pretrained file.
-        self.model = build_model(without_pretrained(spec) if state else spec).to(self.device)
+        self.model = fast_layout(build_model(without_pretrained(spec) if state else spec).to(self.device), self.device)
         self.loss_fn = build_loss(spec).to(self.device)
         opt = torch.optim.AdamW if t.optimizer == "adamw" else torch.optim.Adam
         self.optimizer = opt(self.model.parameters(), lr=t.lr, weight_decay=t.weight_decay)
@@ -140,6 +140,7 @@ class Trainer:
         self.sums = EpochSums()
         self.best_iou, self.best_epoch, self.since_best = -math.inf, -1, 0
         self.threshold = 0.5
+        self.writer = None  # a tensorboard SummaryWriter while fit() runs, when tensorboard is installed
         if state is not None:
             self._load_state(state)
         self._boundary = self._mark()
@@ -183,7 +184,7 @@ class Trainer:
 
     def fit(self) -> TrainResult:
         t = self.cfg
-        writer = _optional_tensorboard(self.run)
+        self.writer = _optional_tensorboard(self.run)
         stopped = "finished"
         try:
             while self.epoch < t.epochs:
@@ -192,14 +193,14 @@ class Trainer:
                     stopped = "early stopping"
                     self.display.print(f"early stopping: no better val IoU for {self.since_best} epochs")
                     break
-                self._log(self._epoch(), writer)
+                self._epoch()
         except KeyboardInterrupt as e:
             self.display.close()
             raise self._interrupted() from e
         finally:
             self.display.close()
-            if writer is not None:
-                writer.close()
+            if self.writer is not None:
+                self.writer.close()
         self._store_val_threshold()
         return TrainResult(self.run, self.epoch, self.best_epoch, self.best_iou, self.threshold, stopped)
 
@@ -222,7 +223,7 @@ class Trainer:
         batches = n // t.batch_size if n >= t.batch_size else 1
         return min(batches, t.max_steps_per_epoch or batches)
 
-    def _epoch(self) -> dict[str, Any]:
+    def _epoch(self) -> None:
         t, device = self.cfg, self.device
         n_batches = self._batches_per_epoch()
         windows = math.ceil(n_batches / t.accumulation_steps)
@@ -257,6 +258,8 @@ class Trainer:
             self.threshold = record["val_threshold"]
         else:
             self.since_best += 1
+        # Logged before the checkpoint: a resume drops lines of epochs its checkpoint has not seen.
+        self._log(record)
         self.epoch, self.step, self.sums = self.epoch + 1, 0, EpochSums()
         self._boundary, self._consistent = self._mark(), True
         self._save(self.run.last)
@@ -265,7 +268,6 @@ class Trainer:
         free_cached_memory(device)
         self.display.end_epoch(record, self.best_iou)
         self._notify("epoch")
-        return record
 
     def _train_batch(self, batches, window_size: int) -> None:
         t0 = time.perf_counter()
@@ -340,8 +342,9 @@ class Trainer:
             "seconds": train_seconds + val["time_val"],
         }
 
-    def _log(self, record: dict[str, Any], writer) -> None:
+    def _log(self, record: dict[str, Any]) -> None:
         self.run.append_metrics(record)
+        writer = self.writer
         if writer is None:
             return
         scalars = {"train/loss": record["loss"], "val/loss": record["val_loss"], "val/iou": record["val_iou"],

@@ -207,7 +207,7 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
     run folder the checkpoint belongs to, else the checkpoint's folder."""
     from ..engine.checkpoint import load_model, read_checkpoint
     from ..engine.datasets import dataset_root, ensure_dataset
-    from ..engine.device import pick_device
+    from ..engine.device import fast_layout, pick_device
     from ..engine.run_folder import RunFolder
     from ..outputs.report import write_html_report, write_json
 
@@ -216,7 +216,7 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
     spec, model, payload = load_model(checkpoint, payload)
     split = split or spec.eval.split
     device = pick_device(spec.train.device)
-    model.to(device)
+    fast_layout(model.to(device), device)
     root = Path(data) if data is not None else Path(payload.get("data_root") or dataset_root(spec))
     ensure_dataset(spec, root, progress=not quiet)
     run = checkpoint.parent.parent if checkpoint.parent.name == "checkpoints" else None

@@ -1,0 +1,125 @@
+"""Training: exact resumption, Ctrl-C, a non-finite loss, checkpoints, and the CLI's user errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from recon.core.cli import main
+from recon.core.engine.checkpoint import read_checkpoint
+from recon.core.engine.train import Interrupted, NonFiniteLoss, resume, start
+
+from test_train_support import TINY, tiny_data, tiny_run, tiny_spec  # noqa: F401 (fixtures)
+
+TIMING = {"seconds", "samples_per_s", "time_data", "time_forward", "time_backward", "time_val"}
+
+
+def _weights(run) -> dict[str, torch.Tensor]:
+    return read_checkpoint(run / "checkpoints" / "last.pt")["model"]
+
+
+def _metrics(run) -> list[dict]:
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    return [{k: v for k, v in json.loads(line).items() if k not in TIMING} for line in lines]
+
+
+def _interrupt_at(event: str, epoch: int, step: int):
+    def callback(name, trainer):
+        if name == event and trainer.epoch == epoch and trainer.step == step:
+            raise KeyboardInterrupt
+    return callback
+
+
+def _interrupt_mid_window(trainer, calls: int) -> None:
+    """Ctrl-C inside the ``calls``-th batch, after its forward pass moved the batch-norm statistics."""
+    original, seen = trainer._train_batch, [0]
+
+    def batch(batches, size):
+        seen[0] += 1
+        if seen[0] == calls:
+            next(batches)
+            trainer.model(torch.zeros(4, 5, 3, 32, 32) + 3.0)  # moves every running mean
+            raise KeyboardInterrupt
+        return original(batches, size)
+
+    trainer._train_batch = batch
+
+
+@pytest.mark.parametrize("where", ["after an epoch", "after an optimiser step", "inside an accumulation window"])
+def test_resume_gives_the_same_weights_and_metrics(tmp_path, tiny_data, tiny_run, where, capsys):
+    if where == "after an epoch":
+        trainer = start(tiny_spec(), tiny_data, tmp_path / "run", callbacks=[_interrupt_at("epoch", 1, 0)])
+    elif where == "after an optimiser step":
+        trainer = start(tiny_spec(), tiny_data, tmp_path / "run", callbacks=[_interrupt_at("step", 1, 1)])
+    else:
+        trainer = start(tiny_spec(), tiny_data, tmp_path / "run")
+        _interrupt_mid_window(trainer, calls=5)  # epoch 2, first window, second batch
+    with pytest.raises(Interrupted):
+        trainer.fit()
+    err = capsys.readouterr().err
+    assert "Resume with: recon train --resume" in err and "last.pt" in err
+    assert len(_metrics(tmp_path / "run")) == 1
+
+    resume(tmp_path / "run", quiet=True).fit()
+    reference, resumed = _weights(tiny_run), _weights(tmp_path / "run")
+    assert reference.keys() == resumed.keys()
+    for name in reference:
+        assert torch.equal(reference[name], resumed[name]), name
+    assert _metrics(tmp_path / "run") == _metrics(tiny_run)
+
+
+def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path, tiny_data):
+    def poison(event, trainer):
+        if event == "epoch":
+            with torch.no_grad():
+                next(trainer.model.decoder.parameters()).fill_(float("nan"))
+
+    trainer = start(tiny_spec(), tiny_data, tmp_path / "run", quiet=True, callbacks=[poison])
+    with pytest.raises(NonFiniteLoss, match=r"the loss became nan at epoch 2, step 1 .*last good state"):
+        trainer.fit()
+    last = read_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
+    assert last["epoch"] == 1 and last["step"] == 0
+    assert all(torch.isfinite(v).all() for v in last["model"].values() if v.is_floating_point())
+
+
+def test_checkpoint_holds_the_training_state_and_loads_safely(tiny_run):
+    ckpt = torch.load(tiny_run / "checkpoints" / "last.pt", map_location="cpu", weights_only=True)
+    for key in ("model", "optimizer", "scheduler", "scaler", "rng", "epoch", "pipeline", "plugins"):
+        assert key in ckpt
+    assert ckpt["epoch"] == 2 and ckpt["pipeline"]["train"]["epochs"] == 2
+    best = read_checkpoint(tiny_run / "checkpoints" / "best.pt")
+    assert best["threshold_source"] == "val" and best["threshold"] in best["val_sweep_of"]
+    assert (tiny_run / "pipeline.yaml").is_file()
+    record = json.loads((tiny_run / "metrics.jsonl").read_text().splitlines()[0])
+    for key in ("loss", "terms", "val_loss", "val_iou", "val_accuracy", "lr", "seconds"):
+        assert key in record
+    assert set(record["terms"]) == {"bce", "dice", "focal", "iou"}
+
+
+def test_early_stopping_ends_the_run(tmp_path, tiny_data):
+    trainer = start(tiny_spec("train.epochs=6", "train.early_stopping_patience=1"), tiny_data, tmp_path / "run", quiet=True)
+    validate = trainer._validate
+    trainer._validate = lambda: {**validate(), "val_iou": 0.5}  # never better after the first epoch
+    result = trainer.fit()
+    assert result.stopped == "early stopping" and result.epochs == 2 and result.best_epoch == 0
+
+
+def _cli_error(argv, capsys) -> str:
+    assert main(argv) == 2
+    return capsys.readouterr().err
+
+
+def test_cli_errors_are_clear(tmp_path, tiny_data, tiny_run, capsys):
+    err = _cli_error(["train", "--resume", str(tmp_path / "nowhere")], capsys)
+    assert "run folder" in err and "does not exist" in err
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    err = _cli_error(["evaluate", "--checkpoint", str(tmp_path / "junk.pt")], capsys)
+    assert "junk.pt is not a checkpoint" in err
+    sets = [a for s in TINY for a in ("--set", s)] + ["--set", "data.resolution=32",
+                                                     "--set", "model.decoder.params.resolution=32"]
+    err = _cli_error(["train", "enhanced_pix2vox_cpu", "--data", str(tiny_data), *sets], capsys)
+    assert "does not match" in err and "16^3" in err
+    err = _cli_error(["train", "--out", str(tiny_run), "enhanced_pix2vox_cpu", *[a for s in TINY for a in ("--set", s)]], capsys)
+    assert "already holds a training run" in err
