@@ -5,6 +5,10 @@ volume is the score-weighted sum of the views' coarse volumes.
 Takes per-view volumes ``[B, V, C, D, D, D]`` whose last channel is the coarse volume (a probability)
 and the rest its features; gives the fused probability volume ``[B, 1, D, D, D]``. The score of a view
 depends only on that view, so any number and order of views is served.
+
+The scoring network is the authors' published Pix2Vox one, a plain chain of 3D convolutions
+(9 -> 16 -> 8 -> 4 -> 2 -> 1). ``multiscale`` feeds the last layer every level concatenated
+(16 + 8 + 4 + 2 = 30 channels), the idea of Pix2Vox++'s multi-scale fusion.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, P
 class ContextAwareParams(Params):
     channels: list[int] = Field(default_factory=lambda: [16, 8, 4, 2], min_length=1,
                                 description="widths of the score convolutions; all are concatenated into the last")
+    multiscale: bool = Field(False, description="the score layer reads every level concatenated, not only the last")
     negative_slope: float = Field(0.2, ge=0, description="of the LeakyReLUs")
 
 
@@ -36,9 +41,8 @@ class ContextAwareFuser(Fuser):
         super().__init__()
         widths = [ctx.input.channels] + params.channels
         self.context = nn.ModuleList(_block(cin, cout, params.negative_slope) for cin, cout in zip(widths, widths[1:]))
-        # The paper's score layer reads every context level (16 + 8 + 4 + 2 = 36 channels), so both
-        # local and wider context decide a voxel's score.
-        self.score = _block(sum(params.channels), 1, params.negative_slope)
+        self.multiscale = params.multiscale
+        self.score = _block(sum(params.channels) if self.multiscale else widths[-1], 1, params.negative_slope)
         self.out_spec = FeatureSpec("volume", 1, ctx.input.size)
 
     def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:
@@ -47,7 +51,7 @@ class ContextAwareFuser(Fuser):
         for block in self.context:
             x = block(x)
             levels.append(x)
-        scores = self.score(torch.cat(levels, dim=1)).view(b, v, *features.shape[3:])
+        scores = self.score(torch.cat(levels, dim=1) if self.multiscale else x).view(b, v, *features.shape[3:])
         weights = scores.softmax(dim=1)  # [B, V, D, D, D]
         fused = (weights * features[:, :, -1]).sum(dim=1, keepdim=True)
         return FusionOutput(fused, weights)

@@ -15,7 +15,7 @@ model:
     params: {variant: A, weights: IMAGENET1K_V1}
   fuser:
     type: context_aware
-    params: {channels: [16, 8, 4, 2], negative_slope: 0.2}
+    params: {channels: [16, 8, 4, 2], multiscale: false, negative_slope: 0.2}
   decoder:
     type: refiner
     params: {hidden: 2048, negative_slope: 0.2}
