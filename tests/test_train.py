@@ -123,3 +123,14 @@ def test_cli_errors_are_clear(tmp_path, tiny_data, tiny_run, capsys):
     assert "does not match" in err and "16^3" in err
     err = _cli_error(["train", "--out", str(tiny_run), "enhanced_pix2vox_cpu", *[a for s in TINY for a in ("--set", s)]], capsys)
     assert "already holds a training run" in err
+
+
+def test_recon_run_does_the_whole_job(tmp_path, tiny_data, capsys):
+    sets = [a for s in TINY + ["train.epochs=1"] for a in ("--set", s)]
+    assert main(["run", "--pipeline", "enhanced_pix2vox_cpu", "--data", str(tiny_data), "--out", str(tmp_path / "run"),
+                 *sets]) == 0
+    err = capsys.readouterr().err
+    assert "test IoU" in err and "all-empty predictor 0.0000" in err and "all-full predictor" in err
+    for name in ("pipeline.yaml", "metrics.jsonl", "checkpoints/last.pt", "checkpoints/best.pt",
+                 "report.json", "report.html"):
+        assert (tmp_path / "run" / name).is_file(), name

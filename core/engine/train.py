@@ -370,7 +370,7 @@ class Trainer:
         else:
             message = f"interrupted during an optimiser step; {self.run.last} keeps the state before it"
         message += f". Resume with: recon train --resume {self.run.root}"
-        self.display.print(message)
+        self.display.console.print(message, highlight=False)  # even when quiet: the user must know how to go on
         return Interrupted(message)
 
 

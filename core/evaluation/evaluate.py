@@ -215,7 +215,8 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
     payload = read_checkpoint(checkpoint)
     spec, model, payload = load_model(checkpoint, payload)
     split = split or spec.eval.split
-    device = pick_device(spec.train.device)
+    # A model trained on a GPU is still evaluated on a machine without one.
+    device = pick_device(spec.train.device if torch.cuda.is_available() else "cpu")
     fast_layout(model.to(device), device)
     root = Path(data) if data is not None else Path(payload.get("data_root") or dataset_root(spec))
     ensure_dataset(spec, root, progress=not quiet)

@@ -1,11 +1,16 @@
 # EnhancedPix2Vox made small enough to train on a 2-core CPU in minutes (the README's main job):
-# ResNet18 from random initialisation, 64 px views, 32^3 grids, a few hundred samples.
+# ResNet18 from random initialisation, 32 px views, 32^3 grids, 400 samples.
+# Measured on 2 cores (recon 0.1): about 11 s per epoch of 256 samples, of which data 0.6 s,
+# forward 3.2 s, backward 4.8 s; 64 px views cost about 5x more in the ResNet for little gain
+# at 32^3, where a view's pixel already matches a voxel column.
 base: enhanced_pix2vox
 description: The seed paper's design at CPU size, for the README's first run.
 data:
-  samples: 320
+  samples: 400
   resolution: 32
-  image_size: 64
+  image_size: 32
+  # Loader processes only steal the two cores from the model: reading a sample takes ~2 ms.
+  num_workers: 0
 model:
   encoder:
     type: resnet
@@ -17,9 +22,9 @@ model:
     type: conv3d
     params: {resolution: 32, hidden: 512, base: 8, channels: [32, 16, 8, 4]}
 train:
-  epochs: 8
+  epochs: 16
   batch_size: 16
   accumulation_steps: 1
   lr: 0.001
-  early_stopping_patience: 4
+  early_stopping_patience: 5
   device: cpu
