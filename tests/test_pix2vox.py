@@ -79,10 +79,10 @@ def test_pix2vox_f_head_at_224px_gives_128_x_4x4(paper_models):
         assert paper_models["pix2vox_f"].encoder.head(torch.randn(1, 512, 28, 28)).shape == (1, 128, 4, 4)
 
 
-@pytest.mark.parametrize("name", ["pix2vox_f", "pix2vox_a"])
-def test_trains_one_step_on_cpu_at_64px(name):
+@pytest.mark.parametrize("name, freeze", [("pix2vox_f", "false"), ("pix2vox_a", "true")])
+def test_trains_one_step_on_cpu_at_64px(name, freeze):
     torch.manual_seed(0)
-    spec = load_pipeline(name, [NO_WEIGHTS, "data.image_size=64"])
+    spec = load_pipeline(name, [NO_WEIGHTS, "data.image_size=64", f"model.encoder.params.freeze={freeze}"])
     # In the trainer's layout: oneDNN's backward for the few-channel 32^3 convolutions (8 s -> 0.2 s).
     model, loss = fast_layout(build_model(spec).train(), torch.device("cpu")), build_loss(spec)
     assert spec.loss.type == "bce" and spec.train.lr == 1e-3 and spec.data.resolution == 32
@@ -95,6 +95,7 @@ def test_trains_one_step_on_cpu_at_64px(name):
     assert torch.isfinite(value)
     assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in model.parameters() if p.requires_grad)
     assert not torch.equal(model.encoder.to_volume[0].weight, before)
+    assert all(p.requires_grad == (freeze == "false") for p in model.encoder.vgg.parameters())
 
 
 @pytest.mark.parametrize("size", [32, 64, 128])
@@ -172,10 +173,10 @@ def test_offline_without_cached_vgg_weights_says_what_to_do(tmp_path, monkeypatc
         build_model(load_pipeline("pix2vox_f"))
     message = str(e.value)
     assert "vgg16_bn-6c64b313.pth" in message and str(tmp_path) in message
-    assert "model.encoder.params.weights=none" in message
+    assert "model.encoder.params.weights=none" in message and "model.encoder.params.freeze=false" in message
 
 
-def test_vgg_weights_from_a_torchvision_state_dict_are_loaded_and_frozen(tmp_path):
+def test_vgg_weights_from_a_torchvision_state_dict_are_loaded_and_frozen_by_default(tmp_path):
     import torchvision
 
     features = torchvision.models.vgg.make_layers(torchvision.models.vgg.cfgs["D"], batch_norm=True)[:27]

@@ -43,7 +43,9 @@ class Pix2VoxParams(Params):
     variant: Literal["A", "F"] = Field("A", description="Pix2Vox-A (accurate) or Pix2Vox-F (fast) widths")
     resolution: Optional[Literal[16, 32, 64, 128]] = Field(None, description="per-view grid; default: data.resolution")
     weights: str = Field("IMAGENET1K_V1", description="none, IMAGENET1K_V1 (from the torch cache) or a vgg16_bn state-dict path")
-    freeze: Optional[bool] = Field(None, description="keep the VGG16-bn layers fixed; default: when pretrained (the paper)")
+    # A plain default, not "when pretrained": a checkpoint is rebuilt with weights=none, and must
+    # come back with the same parameters trainable.
+    freeze: bool = Field(True, description="keep the VGG16-bn layers fixed (the paper); false to train them from none")
 
 
 class _MaxPoolTo(nn.Module):
@@ -103,8 +105,8 @@ class Pix2VoxEncoder(Encoder):
         variant = _VARIANTS[params.variant]
         self.resolution = params.resolution or ctx.resolution
         self.vgg = _vgg_layers()
-        pretrained = _load_weights(self.vgg, params.weights)
-        if pretrained if params.freeze is None else params.freeze:
+        _load_weights(self.vgg, params.weights)
+        if params.freeze:
             self.vgg.requires_grad_(False)
         # Below the paper's input the 3x3 convolutions pad, so small maps are not shrunk to nothing;
         # the parameters are the same either way, so weights move between sizes.
@@ -133,10 +135,10 @@ def _vgg_layers() -> nn.Sequential:
     return features[:_VGG_LAYERS]
 
 
-def _load_weights(vgg: nn.Sequential, weights: str) -> bool:
-    """Load VGG16-bn weights (torchvision's layout) into the kept layers; whether any were loaded."""
+def _load_weights(vgg: nn.Sequential, weights: str) -> None:
+    """Load VGG16-bn weights (torchvision's layout) into the kept layers."""
     if weights.lower() == "none":
-        return False
+        return
     what = "encoder 'pix2vox' (VGG16-bn)"
     path = weights
     if weights.upper().startswith("IMAGENET"):
@@ -153,7 +155,8 @@ def _load_weights(vgg: nn.Sequential, weights: str) -> bool:
                 f"{what}: the {weights.upper()} weights are not in the torch cache and recon never downloads them.\n"
                 f"  put {path.name} (from {url}) at {path}\n"
                 f"  or pass a file: --set model.encoder.params.weights=/path/to/{path.name}\n"
-                "  or train from random initialisation: --set model.encoder.params.weights=none"
+                "  or train from random initialisation: --set model.encoder.params.weights=none "
+                "--set model.encoder.params.freeze=false"
             )
     state = load_state_dict_file(path, what)
     kept = {
@@ -163,7 +166,6 @@ def _load_weights(vgg: nn.Sequential, weights: str) -> bool:
     if not kept:
         raise CheckpointError(f"{what}: {path} holds no 'features.N' keys of a torchvision vgg16_bn state dict")
     load_into(vgg, kept, what, str(path))
-    return True
 
 
 @hookimpl

@@ -12,7 +12,7 @@ data:
 model:
   encoder:
     type: pix2vox
-    params: {variant: A, weights: IMAGENET1K_V1}
+    params: {variant: A, weights: IMAGENET1K_V1, freeze: true}
   fuser:
     type: context_aware
     params: {channels: [16, 8, 4, 2], multiscale: false, negative_slope: 0.2}

@@ -8,7 +8,7 @@ description: >-
 model:
   encoder:
     type: pix2vox
-    params: {variant: F, weights: IMAGENET1K_V1}
+    params: {variant: F, weights: IMAGENET1K_V1, freeze: true}
   decoder:
     type: logit
     params: {}
