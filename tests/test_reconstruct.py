@@ -265,7 +265,7 @@ def test_a_folder_without_views_is_refused(tmp_path):
 def test_a_file_that_is_not_a_checkpoint_is_refused(tmp_path):
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"\x00" * 100)
-    with pytest.raises(CheckpointError, match=f"{junk} is not a (recon|readable) checkpoint"):
+    with pytest.raises(CheckpointError, match=f"{junk} is not a checkpoint: it is neither a torch zip archive nor a pickle"):
         ReconstructionPipeline.from_checkpoint(junk)
     other = tmp_path / "other.pt"
     torch.save({"weights": torch.zeros(2)}, other)
