@@ -18,6 +18,7 @@ from typing import Any, Callable
 import torch
 
 from .config.loader import load_pipeline
+from .engine.device import fast_layout
 from .model.builder import build_loss, build_model, build_postproc
 
 
@@ -90,6 +91,7 @@ def _bench_training(spec, model, images, masks, views, autocast, repeats) -> dic
     loss_fn = build_loss(spec)
     target = (torch.rand(images.shape[0], *(spec.data.resolution,) * 3) > 0.8).float()
     optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-4)
+    fast_layout(model, torch.device("cpu"))  # as the trainer lays the model out
     model.train()
 
     def step():

@@ -49,7 +49,7 @@ class EvalSpec(Strict):
     threshold: Union[float, Literal["val"]] = Field(
         "val", description="binarise at p >= threshold; 'val' picks it on the validation split"
     )
-    sweep: list[float] = Field(default_factory=lambda: [0.2, 0.3, 0.4, 0.5, 0.6])
+    sweep: list[float] = Field(default_factory=lambda: [0.2, 0.3, 0.4, 0.5, 0.6], min_length=1)
     split: Literal["train", "val", "test"] = "test"
     batch_size: int = Field(8, ge=1)
     fscore_tau: float = Field(0.01, gt=0, description="F-score distance, as a fraction of the cube's side")

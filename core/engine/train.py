@@ -90,7 +90,7 @@ class TrainResult:
     best_epoch: int
     best_val_iou: float
     threshold: float
-    stopped: str  # "finished", "early stopping"
+    stopped: str  # "finished", "early stopping", "nothing to train"
 
 
 def _sync(device: torch.device) -> None:
@@ -122,12 +122,15 @@ class Trainer:
         # A resumed model's weights come from the checkpoint, not from a pretrained file.
         self.model = fast_layout(build_model(without_pretrained(spec) if state else spec).to(self.device), self.device)
         self.loss_fn = build_loss(spec).to(self.device)
-        opt = torch.optim.AdamW if t.optimizer == "adamw" else torch.optim.Adam
-        self.optimizer = opt(self.model.parameters(), lr=t.lr, weight_decay=t.weight_decay)
-        if t.scheduler == "cosine":
-            self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(self.optimizer, T_max=t.epochs)
-        else:
-            self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda epoch: 1.0)
+        trainable = [p for p in self.model.parameters() if p.requires_grad]
+        self.optimizer = self.scheduler = None  # stays so for a pipeline with nothing to learn (a visual hull)
+        if trainable:
+            opt = torch.optim.AdamW if t.optimizer == "adamw" else torch.optim.Adam
+            self.optimizer = opt(trainable, lr=t.lr, weight_decay=t.weight_decay)
+            if t.scheduler == "cosine":
+                self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(self.optimizer, T_max=t.epochs)
+            else:
+                self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda epoch: 1.0)
         self.scaler = grad_scaler(t, self.device)
         self.train_set = open_split(spec, self.data_root, "train", augment=True)
         self.val_set = open_split(spec, self.data_root, "val")
@@ -166,6 +169,8 @@ class Trainer:
         save_checkpoint(path, spec=self.spec, model=self.model, **self._state(self._boundary))
 
     def _load_state(self, state: dict) -> None:
+        if self.optimizer is None or "optimizer" not in state:
+            raise CheckpointError(f"{self.run.last} holds no training state to resume: its pipeline has nothing to train")
         try:
             self.model.load_state_dict(state["model"])
             self.optimizer.load_state_dict(state["optimizer"])
@@ -183,6 +188,8 @@ class Trainer:
     # The loop ---------------------------------------------------------------------------
 
     def fit(self) -> TrainResult:
+        if self.optimizer is None:
+            return self._without_training()
         t = self.cfg
         self.writer = _optional_tensorboard(self.run)
         stopped = "finished"
@@ -203,6 +210,17 @@ class Trainer:
                 self.writer.close()
         self._store_val_threshold()
         return TrainResult(self.run, self.epoch, self.best_epoch, self.best_iou, self.threshold, stopped)
+
+    def _without_training(self) -> TrainResult:
+        """A model with no trainable parameter: validated once and checkpointed as it is."""
+        val = self._validate()
+        self.best_iou, self.best_epoch, self.threshold = val["val_iou"], 0, val["val_threshold"]
+        for path in (self.run.best, self.run.last):
+            save_checkpoint(path, spec=self.spec, model=self.model, epoch=0, threshold=self.threshold,
+                            threshold_source="val-raw")
+        self.display.print(f"nothing to train in '{self.spec.name}': val IoU {self.best_iou:.4f}")
+        self._store_val_threshold()
+        return TrainResult(self.run, 0, 0, self.best_iou, self.threshold, "nothing to train")
 
     def _store_val_threshold(self) -> None:
         """Choose the threshold of best.pt on val, after post-processing, and store it there.

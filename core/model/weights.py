@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Optional
 
 import torch
+import torchvision
 
 from ..errors import CheckpointError, PluginError
 
@@ -48,3 +50,35 @@ def load_into(module: torch.nn.Module, state: dict[str, torch.Tensor], what: str
             f"weights from {source} do not fit {what}: "
             f"{len(missing)} missing keys (e.g. {missing[:3]}), {len(unexpected)} unexpected (e.g. {unexpected[:3]})"
         )
+
+
+def torchvision_weights(
+    arch: str, weights: str, what: str, random_init: str = "--set model.encoder.params.weights=none"
+) -> Optional[tuple[dict[str, torch.Tensor], str]]:
+    """The state dict a stage's ``weights`` parameter names, and where it came from.
+
+    ``none`` gives None (random initialisation); a torchvision weights name such as
+    ``IMAGENET1K_V1`` is read from the torch hub cache, with an error that says which file to put
+    where (``random_init``: the overrides that train without them); anything else is a path to a
+    state-dict file.
+    """
+    if weights.lower() == "none":
+        return None
+    if not weights.upper().startswith("IMAGENET"):
+        return load_state_dict_file(weights, what), weights
+    enum = torchvision.models.get_model_weights(arch)
+    if weights.upper() not in enum.__members__:
+        raise PluginError(
+            f"{what}: unknown weights {weights!r}; choose none, a state-dict path, or one of "
+            + ", ".join(w.name for w in enum)
+        )
+    chosen = enum[weights.upper()]
+    cached = torch_hub_file(chosen.url)
+    if not cached.is_file():
+        raise PluginError(
+            f"{what}: the {chosen.name} weights are not in the torch cache and recon never downloads them.\n"
+            f"  put {cached.name} (from {chosen.url}) at {cached}\n"
+            f"  or pass a file: --set model.encoder.params.weights=/path/to/{cached.name}\n"
+            f"  or train from random initialisation: {random_init}"
+        )
+    return load_state_dict_file(cached, what), str(cached)

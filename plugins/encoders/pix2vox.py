@@ -18,8 +18,8 @@ import torchvision
 from pydantic import Field
 from torch import nn
 
-from recon.core import BuildContext, CheckpointError, Encoder, FeatureSpec, Params, PluginError, hookimpl
-from recon.core.model.weights import load_into, load_state_dict_file, torch_hub_file
+from recon.core import BuildContext, CheckpointError, Encoder, FeatureSpec, Params, hookimpl
+from recon.core.model.weights import load_into, torchvision_weights
 
 _VGG_LAYERS = 27  # vgg16_bn.features[:27]: through conv4_1's ReLU, 512 channels at 1/8 of the input
 _PAPER_SIZE = 224  # the head's unpadded convolutions and pools are sized for this input
@@ -137,28 +137,12 @@ def _vgg_layers() -> nn.Sequential:
 
 def _load_weights(vgg: nn.Sequential, weights: str) -> None:
     """Load VGG16-bn weights (torchvision's layout) into the kept layers."""
-    if weights.lower() == "none":
-        return
     what = "encoder 'pix2vox' (VGG16-bn)"
-    path = weights
-    if weights.upper().startswith("IMAGENET"):
-        enum = torchvision.models.VGG16_BN_Weights
-        if weights.upper() not in enum.__members__:
-            raise PluginError(
-                f"{what}: unknown weights {weights!r}; choose none, a state-dict path, or one of "
-                + ", ".join(w.name for w in enum)
-            )
-        url = enum[weights.upper()].url
-        path = torch_hub_file(url)
-        if not path.is_file():
-            raise PluginError(
-                f"{what}: the {weights.upper()} weights are not in the torch cache and recon never downloads them.\n"
-                f"  put {path.name} (from {url}) at {path}\n"
-                f"  or pass a file: --set model.encoder.params.weights=/path/to/{path.name}\n"
-                "  or train from random initialisation: --set model.encoder.params.weights=none "
-                "--set model.encoder.params.freeze=false"
-            )
-    state = load_state_dict_file(path, what)
+    no_weights = "--set model.encoder.params.weights=none --set model.encoder.params.freeze=false"
+    found = torchvision_weights("vgg16_bn", weights, what, random_init=no_weights)
+    if found is None:
+        return
+    state, path = found
     kept = {
         key.removeprefix("features."): value for key, value in state.items()
         if key.startswith("features.") and int(key.split(".")[1]) < _VGG_LAYERS

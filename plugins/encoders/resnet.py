@@ -9,8 +9,8 @@ import torchvision
 from pydantic import Field
 from torch import nn
 
-from recon.core import BuildContext, Encoder, FeatureSpec, Params, PluginError, hookimpl
-from recon.core.model.weights import load_into, load_state_dict_file, torch_hub_file
+from recon.core import BuildContext, Encoder, FeatureSpec, Params, hookimpl
+from recon.core.model.weights import load_into, torchvision_weights
 
 _WIDTH = {"resnet18": 512, "resnet34": 512, "resnet50": 2048, "resnet101": 2048}
 
@@ -54,29 +54,10 @@ class ResNetEncoder(Encoder):
 
 
 def _load_weights(net: nn.Module, params: ResNetParams) -> None:
-    if params.weights.lower() == "none":
-        return
     what = f"encoder 'resnet' ({params.arch})"
-    if params.weights.upper().startswith("IMAGENET"):
-        enum = torchvision.models.get_model_weights(params.arch)
-        try:
-            weights = enum[params.weights.upper()]
-        except KeyError as e:
-            raise PluginError(
-                f"{what}: unknown weights {params.weights!r}; choose none, a state-dict path, or one of "
-                + ", ".join(w.name for w in enum)
-            ) from e
-        cached = torch_hub_file(weights.url)
-        if not cached.is_file():
-            raise PluginError(
-                f"{what}: the {weights.name} weights are not in the torch cache and recon never downloads them.\n"
-                f"  put {cached.name} (from {weights.url}) at {cached}\n"
-                f"  or pass a file: --set model.encoder.params.weights=/path/to/{cached.name}\n"
-                "  or train from random initialisation: --set model.encoder.params.weights=none"
-            )
-        load_into(net, load_state_dict_file(cached, what), what, str(cached))
-        return
-    load_into(net, load_state_dict_file(params.weights, what), what, params.weights)
+    found = torchvision_weights(params.arch, params.weights, what)
+    if found is not None:
+        load_into(net, found[0], what, found[1])
 
 
 @hookimpl

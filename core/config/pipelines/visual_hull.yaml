@@ -18,4 +18,3 @@ loss:
 postproc: []
 eval:
   threshold: 0.5
-  sweep: []
