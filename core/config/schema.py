@@ -6,20 +6,15 @@ plugin's own ``Params`` model (see :mod:`.loader`), so third-party plugins need 
 
 from __future__ import annotations
 
-from typing import Any, Literal, Optional, Union
+from typing import Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..data.spec import DataSpec
+from ..data.spec import DataSpec, StageSpec
 
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
-
-
-class StageSpec(Strict):
-    type: str = Field(description="a registered plugin name (see `recon plugins`)")
-    params: dict[str, Any] = Field(default_factory=dict)
 
 
 class ModelSpec(Strict):
@@ -69,6 +64,7 @@ class PipelineSpec(Strict):
     def stage_specs(self) -> list[tuple[str, str, StageSpec]]:
         """Every stage with its key path and stage kind, in data-flow order."""
         out = [
+            ("data.source", "dataset", self.data.source),
             ("model.encoder", "encoder", self.model.encoder),
             ("model.fuser", "fuser", self.model.fuser),
             ("model.decoder", "decoder", self.model.decoder),

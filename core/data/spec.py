@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Any, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -15,6 +15,17 @@ BACKGROUND_KINDS: tuple[str, ...] = ("flat", "gradient", "noise", "stripes", "ch
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+class StageSpec(Strict):
+    """A ``{type, params}`` stage: a registered plugin and its parameters.
+
+    Defined in the data wing because the data section holds one (``data.source``); the pipeline
+    schema (:mod:`recon.core.config.schema`) re-exports it for the model stages.
+    """
+
+    type: str = Field(description="a registered plugin name (see `recon plugins`)")
+    params: dict[str, Any] = Field(default_factory=dict)
 
 
 class SplitSpec(Strict):
@@ -92,7 +103,11 @@ class AugmentSpec(Strict):
 class DataSpec(Strict):
     """Where the samples come from and how they look. Defaults follow the seed paper."""
 
-    root: Optional[Path] = Field(None, description="dataset folder; generated there when absent")
+    source: StageSpec = Field(
+        default_factory=lambda: StageSpec(type="synthetic"),
+        description="where the samples come from: a dataset plugin (synthetic, folder, r2n2_shapenet, ...)",
+    )
+    root: Optional[Path] = Field(None, description="dataset folder; the synthetic source generates it there when absent")
     samples: int = Field(1000, ge=1)
     seed: int = 0
     resolution: Literal[16, 32, 64, 128] = 64

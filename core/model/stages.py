@@ -130,13 +130,26 @@ class PostProcessor(Stage):
         return f"{self.name}({self.params!r})"
 
 
-STAGE_BASES: dict[str, type[Stage]] = {
+_MODEL_STAGE_BASES: dict[str, type[Stage]] = {
     "encoder": Encoder,
     "fuser": Fuser,
     "decoder": Decoder,
     "loss": Loss,
     "postproc": PostProcessor,
 }
+
+
+def __getattr__(name: str):
+    # STAGE_BASES: the stage of each base class. The dataset stage's base lives in the data wing and
+    # builds on Stage and Params above, so it is imported on first use: at import time each module
+    # would find the other half-made.
+    if name == "STAGE_BASES":
+        from ..data.sources import DatasetSource
+
+        bases = globals()["STAGE_BASES"] = {"dataset": DatasetSource, **_MODEL_STAGE_BASES}
+        return bases
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "BuildContext", "Decoder", "Encoder", "Feature", "FeatureSpec", "FusionOutput", "Fuser", "Loss",

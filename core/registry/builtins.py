@@ -6,6 +6,8 @@ and implements the hooks of :mod:`recon.core.registry.hookspecs`.
 
 BUILTIN_PLUGINS: tuple[str, ...] = (
     "recon.core.config.builtin_pipelines",
+    "recon.core.data.sources",
+    "recon.plugins.datasets.r2n2_shapenet",
     "recon.plugins.encoders.resnet",
     "recon.plugins.encoders.timm_backbone",
     "recon.plugins.encoders.unet2d",

@@ -1,0 +1,1 @@
+"""Dataset source plugins: real datasets in their own layouts (the ``dataset`` stage)."""
