@@ -11,6 +11,7 @@ depth]`` is the grid seen from the camera, with depth 0 the slice nearest to the
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
@@ -56,14 +57,25 @@ class ViewError(ValueError):
     """A view name or a set of views that the geometry cannot serve."""
 
 
+# A dataset's own views, whose cameras are not in the table above but travel with the batch (a
+# source's ``cameras``), are named ``<source>_<index>``: R2N2's are ``r2n2_00``, ``r2n2_01``, ...
+# A stage that needs the table (the lifting fuser, the visual hull) refuses them by name.
+DATASET_VIEW = re.compile(r"[a-z][a-z0-9]*_[0-9]+")
+
+
+def is_dataset_view(name: str) -> bool:
+    return DATASET_VIEW.fullmatch(name) is not None
+
+
 def check_views(names: Iterable[str]) -> tuple[str, ...]:
-    """Validate view names: known, at least one, no duplicates. Returns them as a tuple."""
+    """Validate view names: known (or a dataset's own), at least one, no duplicates. Returns them as a tuple."""
     names = tuple(names)
     if not names:
         raise ViewError("no views given; expected some of: " + ", ".join(VIEW_NAMES))
-    unknown = [n for n in names if n not in VIEWS]
+    unknown = [n for n in names if n not in VIEWS and not is_dataset_view(n)]
     if unknown:
-        raise ViewError(f"unknown view {unknown[0]!r}; known views: {', '.join(VIEW_NAMES)}")
+        raise ViewError(f"unknown view {unknown[0]!r}; known views: {', '.join(VIEW_NAMES)}, "
+                        "or a dataset's own views named <source>_<index> (r2n2_00, ...)")
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ViewError(f"view {dup[0]!r} is given more than once")

@@ -117,7 +117,7 @@ def collate_views(items: Sequence[dict]) -> dict:
             sizes = ", ".join(f"{item['id']}: {tuple(item[key].shape)}" for item in items)
             raise DataError(f"cannot batch '{key}' of different shapes ({sizes})") from e
 
-    return {
+    batch = {
         "ids": [item["id"] for item in items],
         "images": stack("images"),
         "masks": stack("masks"),
@@ -127,3 +127,7 @@ def collate_views(items: Sequence[dict]) -> dict:
         "views": views,
         "meta": [item["meta"] for item in items],
     }
+    # Tensors a dataset source adds beyond the contract (R2N2's per-view cameras) stack alike.
+    for key in items[0].keys() - batch.keys() - {"id", "kind"}:
+        batch[key] = stack(key)
+    return batch

@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from pydantic import Field
 
-from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, hookimpl
+from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, PipelineError, ShapeError, hookimpl
 from recon.core.geometry import VIEW_NAMES, sampling_grid
 
 Statistic = Literal["mean", "max", "min", "attention"]
@@ -31,6 +31,16 @@ class LiftParams(Params):
     sampling: Literal["bilinear", "nearest"] = "bilinear"
 
 
+def _without_camera(views) -> list[str]:
+    return [v for v in views if v not in VIEW_NAMES]
+
+
+def _no_camera_message(views: list[str]) -> str:
+    return (f"view(s) {', '.join(views)} have no camera in the geometry's table (it knows {', '.join(VIEW_NAMES)}); "
+            "lifting needs known cameras, and a dataset's perspective cameras (R2N2's) are not supported yet: "
+            "use a pooled encoder with view_attention for such views")
+
+
 class LiftFuser(Fuser):
     name = "lift"
     summary = "extrudes each view's map along its camera axis (grid_sample), fuses per voxel over any views"
@@ -39,6 +49,9 @@ class LiftFuser(Fuser):
 
     def __init__(self, params: LiftParams, ctx: BuildContext):
         super().__init__()
+        unknown = _without_camera(ctx.views)
+        if unknown:
+            raise PipelineError(f"fuser 'lift' at model.fuser: {_no_camera_message(unknown)}")
         self.resolution = params.resolution or ctx.resolution
         self.fusion = tuple(params.fusion)
         self.sampling = params.sampling
@@ -57,6 +70,9 @@ class LiftFuser(Fuser):
         """Per-view maps ``[B, V, C, h, w]`` to per-view volumes ``[B, V, C, R', R', R']``."""
         b, v, c, h, w = features.shape
         r = self.resolution
+        unknown = _without_camera(views)
+        if unknown:
+            raise ShapeError(f"fuser 'lift': {_no_camera_message(unknown)}")
         grids = self.grids[[VIEW_NAMES.index(name) for name in views]]
         # The views become grid_sample's batch (each its own grid), the samples its channels.
         maps = features.transpose(0, 1).reshape(v, b * c, h, w)
