@@ -1,0 +1,295 @@
+"""The r2n2_shapenet source on a fixture in exactly the 3D-R2N2 layout, built here.
+
+The fixture: two categories (cones and pyramids: shapes that are not symmetric under the swap of
+up and depth, so a wrong axis order shows) of our generator's shapes, each rendered at 24 R2N2-style
+cameras (azimuth, elevation 25-30 degrees, distance ratio, 25 degree field of view) as 137 px RGBA
+PNGs, with voxels written by our binvox writer in R2N2's y-up model axes. The camera is an
+*orthographic approximation*: each image looks along the direction of the camera's position (in
+the frame the source documents) and spans sqrt(3) world units, so the whole cube is in view.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from recon.core import DataError, PipelineError, build_model, load_pipeline
+from recon.core.data import collate_views, denormalize
+from recon.core.data.pose import Pose
+from recon.core.data.render import random_appearance, shade, trace
+from recon.core.data.shapes import random_shape
+from recon.core.data.voxelize import voxelize_exact
+from recon.core.engine.datasets import dataset_root, ensure_dataset, open_split
+from recon.core.outputs.binvox import read_binvox, write_binvox
+from recon.plugins.datasets.r2n2_shapenet import from_conventions, loading_rate, to_conventions
+
+SIZE = 137
+RENDERINGS = 24
+SPAN = math.sqrt(3.0)
+CATEGORIES = {"90000001": "cone", "90000002": "pyramid"}
+SPLIT_OF = ["train", "train", "val", "test"]  # per category, in model order
+
+
+def camera_frame(azimuth: float, elevation: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit vectors: towards the camera, the image's columns (right) and its up, in recon's frame."""
+    az, el = math.radians(azimuth), math.radians(elevation)
+    towards = np.array([math.cos(az) * math.cos(el), math.sin(az) * math.cos(el), math.sin(el)])
+    right = np.cross(-towards, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    return towards, right, np.cross(right, -towards)
+
+
+def render_rgba(shape, pose, look, azimuth: float, elevation: float) -> np.ndarray:
+    towards, right, up = camera_frame(azimuth, elevation)
+    offsets = ((np.arange(SIZE) + 0.5) / SIZE - 0.5) * SPAN
+    rows, cols = np.meshgrid(offsets, offsets, indexing="ij")  # row 0 at the top: +up
+    origins = towards * 1.5 + cols[..., None] * right - rows[..., None] * up
+    hit, local = trace(shape, pose, origins.reshape(-1, 3), -towards)
+    rgba = np.zeros((SIZE * SIZE, 4), np.uint8)
+    rgba[hit, :3] = np.clip(np.rint(shade(shape, pose, local, look) * 255), 0, 255)
+    rgba[hit, 3] = 255
+    return rgba.reshape(SIZE, SIZE, 4)
+
+
+def build_fixture(root: Path, per_category: int = 4, seed: int = 0) -> dict[str, np.ndarray]:
+    """The fixture under ``root``; returns each model's grid in recon's axes, by ``taxonomy/model``."""
+    taxonomy, truth = [], {}
+    for c, (tid, kind) in enumerate(CATEGORIES.items()):
+        entry = {"taxonomy_id": tid, "taxonomy_name": kind, "train": [], "val": [], "test": []}
+        for m in range(per_category):
+            rng = np.random.default_rng([seed, c, m])
+            mid = f"{kind}{m:03d}"
+            entry[SPLIT_OF[m % len(SPLIT_OF)]].append(mid)
+            shape = random_shape(kind, rng)
+            # Upright and off-centre, so a flipped or swapped axis cannot go unseen.
+            pose = Pose(np.array([1.0, 0.0, 0.0, 0.0]), 0.7, rng.uniform(-0.08, 0.08, 3))
+            grid = voxelize_exact(shape, pose, 32)
+            truth[f"{tid}/{mid}"] = grid
+            (root / "ShapeNetVox32" / tid / mid).mkdir(parents=True)
+            write_binvox(root / "ShapeNetVox32" / tid / mid / "model.binvox", from_conventions(grid))
+            folder = root / "ShapeNetRendering" / tid / mid / "rendering"
+            folder.mkdir(parents=True)
+            look = random_appearance(rng)
+            lines = []
+            for i in range(RENDERINGS):
+                az, el = float(rng.uniform(0, 360)), float(rng.uniform(25, 30))
+                lines.append(f"{az} {el} 0 {rng.uniform(0.65, 0.9)} 25")
+                cv2.imwrite(str(folder / f"{i:02d}.png"), cv2.cvtColor(render_rgba(shape, pose, look, az, el), cv2.COLOR_RGBA2BGRA))
+            (folder / "rendering_metadata.txt").write_text("\n".join(lines) + "\n")
+            (folder / "renderings.txt").write_text("".join(f"{i:02d}.png\n" for i in range(RENDERINGS)))
+        taxonomy.append(entry)
+    (root / "ShapeNet.json").write_text(json.dumps(taxonomy, indent=2))
+    return truth
+
+
+@pytest.fixture(scope="module")
+def fixture_root(tmp_path_factory) -> tuple[Path, dict]:
+    root = tmp_path_factory.mktemp("r2n2")
+    return root, build_fixture(root)
+
+
+@pytest.fixture
+def fresh_root(tmp_path) -> Path:
+    build_fixture(tmp_path, per_category=2)
+    return tmp_path
+
+
+def views_of(n: int) -> str:
+    return "data.views=[" + ", ".join(f"r2n2_{i:02d}" for i in range(n)) + "]"
+
+
+def spec_for(root: Path, *extra: str, views: int = 3):
+    return load_pipeline("enhanced_pix2vox_shapenet", [
+        f"data.root={root}", f"data.source.params.views={views}", views_of(views), "data.num_workers=0", *extra,
+    ])
+
+
+# The axes -------------------------------------------------------------------------------------
+
+def test_axis_order_is_a_rotation_taking_r2n2_up_to_z():
+    grid = np.random.default_rng(0).random((8, 8, 8)) > 0.7
+    ours = to_conventions(grid)
+    # +90 degrees about x: a rotation by construction, so no object comes out mirrored.
+    assert np.array_equal(ours, np.rot90(grid, 1, axes=(1, 2)))
+    assert np.array_equal(from_conventions(ours), grid)
+    column = np.zeros((8, 8, 8), bool)
+    column[2, :, 5] = True  # along R2N2's up (model y)
+    assert np.array_equal(np.argwhere(to_conventions(column))[:, [0, 1]], np.tile([2, 8 - 1 - 5], (8, 1)))
+    assert (np.argwhere(to_conventions(column))[:, 2] == np.arange(8)).all()  # now along z
+
+
+def test_voxels_come_back_in_recon_axes(fixture_root):
+    root, truth = fixture_root
+    spec = spec_for(root)
+    test = open_split(spec, root, "test")
+    for i in range(len(test)):
+        item = test[i]
+        assert np.array_equal(item["voxels"].numpy() > 0.5, truth[item["id"]])
+    # The file itself holds R2N2's axes: the model's up is its second index.
+    sid = test[0]["id"]
+    raw = read_binvox(root / "ShapeNetVox32" / sid / "model.binvox").voxels
+    assert np.array_equal(raw, from_conventions(truth[sid])) and not np.array_equal(raw, truth[sid])
+
+
+def test_silhouettes_agree_with_the_voxels_through_the_cameras(fixture_root):
+    """Each view's mask covers the voxel centres projected through its camera; the unpermuted grid does not."""
+    root, _ = fixture_root
+    spec = spec_for(root, "data.image_size=137", "data.source.params.crop=null")
+    item = open_split(spec, root, "train")[0]
+    centres = (np.argwhere(item["voxels"].numpy() > 0.5) + 0.5) / 32 - 0.5
+    raw = (np.argwhere(from_conventions(item["voxels"].numpy() > 0.5)) + 0.5) / 32 - 0.5
+
+    def inside(points: np.ndarray, camera: np.ndarray, mask: np.ndarray) -> float:
+        _, right, up = camera_frame(float(camera[0]), float(camera[1]))
+        col = np.floor((points @ right / SPAN + 0.5) * SIZE).astype(int)
+        row = np.floor((0.5 - points @ up / SPAN) * SIZE).astype(int)
+        return float(mask[row.clip(0, SIZE - 1), col.clip(0, SIZE - 1)].mean())
+
+    for v in range(item["masks"].shape[0]):
+        mask, camera = item["masks"][v].numpy(), item["cameras"][v].numpy()
+        assert inside(centres, camera, mask) > 0.97
+        assert inside(raw, camera, mask) < 0.9
+
+
+# Items and batches -----------------------------------------------------------------------------
+
+def test_items_follow_the_batch_contract_with_cameras(fixture_root):
+    root, _ = fixture_root
+    spec = spec_for(root, "data.image_size=64")
+    test = open_split(spec, root, "test")
+    batch = collate_views([test[0], test[1]])
+    assert batch["images"].shape == (2, 3, 3, 64, 64) and batch["images"].dtype == torch.float32
+    assert batch["masks"].shape == (2, 3, 64, 64) and batch["masks"].dtype == torch.bool
+    assert batch["voxels"].shape == (2, 32, 32, 32)
+    assert batch["cameras"].shape == (2, 3, 5) and batch["cameras"].dtype == torch.float32
+    assert batch["renderings"].tolist() == [[0, 1, 2], [0, 1, 2]]  # the first n at evaluation
+    assert batch["views"] == ("r2n2_00", "r2n2_01", "r2n2_02")
+    assert sorted(batch["kinds"]) == ["cone", "pyramid"]
+    assert batch["meta"][0]["taxonomy_id"] in CATEGORIES
+    lines = (root / "ShapeNetRendering" / batch["meta"][0]["taxonomy_id"] / batch["meta"][0]["model_id"]
+             / "rendering" / "rendering_metadata.txt").read_text().splitlines()
+    assert np.allclose(batch["cameras"][0, 1].numpy(), [float(x) for x in lines[1].split()])
+    # Background: Pix2Vox's fixed 240 at evaluation, under alpha 0 (but at the resized edges).
+    rgb = denormalize(batch["images"][0, 0])
+    background = ~batch["masks"][0, 0]
+    assert ((rgb[:, background] - 240 / 255).abs() < 0.01).float().mean() > 0.95
+
+
+def test_training_draws_random_renderings_and_backgrounds(fixture_root):
+    root, _ = fixture_root
+    train = open_split(spec_for(root, "data.image_size=32"), root, "train")
+    torch.manual_seed(0)
+    drawn = [tuple(train[0]["renderings"].tolist()) for _ in range(6)]
+    assert len(set(drawn)) > 1 and all(len(set(d)) == 3 for d in drawn)
+
+
+def test_view_count_and_views_must_agree(fixture_root):
+    root, _ = fixture_root
+    spec = load_pipeline("enhanced_pix2vox_shapenet", [f"data.root={root}", "data.source.params.views=3"])
+    with pytest.raises(PipelineError, match=r"set data.views: \[r2n2_00, r2n2_01, r2n2_02\]"):
+        open_split(spec, root, "test")
+
+
+def test_lift_refuses_r2n2_views():
+    with pytest.raises(PipelineError, match=r"r2n2_00, r2n2_01 have no camera .* perspective cameras"):
+        build_model(load_pipeline("recon_lift_cpu", ["data.views=[r2n2_00, r2n2_01]"]))
+
+
+# Training and evaluation through the plugin -----------------------------------------------------
+
+TINY = [
+    "data.image_size=32", "model.encoder.params={arch: resnet18, weights: none, output: pooled}",
+    "model.fuser.params.hidden=16", "model.decoder.params={resolution: 32, hidden: 32, base: 8, channels: [8, 4]}",
+    "train.epochs=1", "train.batch_size=2", "train.accumulation_steps=1", "train.max_steps_per_epoch=1",
+    "train.device=cpu", "train.amp=false", "eval.batch_size=2", "eval.report_samples=1",
+]
+
+
+def test_train_one_step_and_evaluate_per_category(fixture_root, tmp_path):
+    from recon.core.engine.train import start
+    from recon.core.evaluation.evaluate import evaluate_checkpoint
+
+    root, _ = fixture_root
+    spec = spec_for(root, *TINY)
+    assert dataset_root(spec) == root
+    trainer = start(spec, ensure_dataset(spec, root, progress=False), tmp_path / "run", quiet=True)
+    assert (len(trainer.train_set), len(trainer.val_set)) == (4, 2)
+    result = trainer.fit()
+    assert result.epochs == 1
+
+    report = evaluate_checkpoint(result.run.best, quiet=True).report
+    assert report["samples"] == 2 and report["dataset"] == str(root)
+    assert set(report["per_kind"]) == {"cone", "pyramid"}
+    assert all(0.0 <= k["iou"] <= 1.0 and k["samples"] == 1 for k in report["per_kind"].values())
+    assert set(report["sweep"]["raw"]) == {"0.2", "0.3", "0.4", "0.5"}
+    assert report["threshold"] in (0.2, 0.3, 0.4, 0.5)
+    assert set(report["per_views"]) == {"1", "2", "3"}
+
+
+# Clear messages ---------------------------------------------------------------------------------
+
+def test_missing_dataset_says_what_to_put_where(tmp_path):
+    spec = spec_for(tmp_path / "nowhere")
+    with pytest.raises(DataError) as e:
+        ensure_dataset(spec, tmp_path / "nowhere")
+    message = str(e.value)
+    assert "ShapeNetRendering" in message and "ShapeNetVox32" in message and "ShapeNet.json" in message
+    assert "never downloads" in message
+
+
+def first_model(root: Path, split: str = "train") -> tuple[str, str, Path]:
+    taxonomy = json.loads((root / "ShapeNet.json").read_text())
+    tid, mid = taxonomy[0]["taxonomy_id"], taxonomy[0][split][0]
+    return tid, mid, root / "ShapeNetRendering" / tid / mid / "rendering"
+
+
+def test_missing_view_is_named(fresh_root):
+    tid, mid, folder = first_model(fresh_root)
+    (folder / "02.png").unlink()
+    with pytest.raises(DataError, match=rf"model {tid}/{mid} .*view .*02\.png is missing.*skip_missing"):
+        open_split(spec_for(fresh_root), fresh_root, "train")
+
+
+def test_malformed_metadata_line_is_named(fresh_root):
+    _, _, folder = first_model(fresh_root)
+    path = folder / "rendering_metadata.txt"
+    lines = path.read_text().splitlines()
+    lines[3] = "12.5 twenty 0 0.7 25"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataError, match=r"rendering_metadata\.txt:4: '12\.5 twenty 0 0\.7 25' is not a camera line"):
+        open_split(spec_for(fresh_root), fresh_root, "train")
+
+
+def test_listed_model_absent_on_disk_is_named_or_skipped(fresh_root):
+    taxonomy = json.loads((fresh_root / "ShapeNet.json").read_text())
+    taxonomy[1]["train"].append("ghost")
+    (fresh_root / "ShapeNet.json").write_text(json.dumps(taxonomy))
+    with pytest.raises(DataError, match=r"model 90000002/ghost \(pyramid\): .*ghost/rendering is missing.*train split"):
+        open_split(spec_for(fresh_root), fresh_root, "train")
+
+    with pytest.warns(UserWarning, match=r"skipped 1 of 5 train models .*ghost"):
+        train = open_split(spec_for(fresh_root, "data.source.params.skip_missing=true"), fresh_root, "train")
+    assert len(train) == 4
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nothing to skip: no warning
+        open_split(spec_for(fresh_root, "data.source.params.skip_missing=true"), fresh_root, "val")
+
+
+def test_voxels_of_another_resolution_are_refused(fresh_root):
+    tid, mid, _ = first_model(fresh_root)
+    write_binvox(fresh_root / "ShapeNetVox32" / tid / mid / "model.binvox", np.zeros((16, 16, 16), bool))
+    train = open_split(spec_for(fresh_root), fresh_root, "train")
+    with pytest.raises(DataError, match=r"model\.binvox is 16\^3; the pipeline's data\.resolution is 32"):
+        train[0]
+
+
+def test_loading_rate_is_measured(fixture_root):
+    root, _ = fixture_root
+    assert loading_rate(open_split(spec_for(root, "data.image_size=32"), root, "test"), samples=2) > 0
