@@ -21,7 +21,8 @@ from typing import Any, ClassVar, Optional
 
 from pydantic import Field
 
-from ..errors import DataError
+from ..errors import DataError, PipelineError
+from ..geometry import VIEW_NAMES
 from ..model.stages import Params, Stage
 from ..registry.hookspecs import hookimpl
 from . import layout
@@ -84,6 +85,13 @@ def build_source(data: DataSpec) -> DatasetSource:
 
 class _ConventionsLayout(DatasetSource):
     """What the synthetic and folder sources share: a dataset in the layout of CONVENTIONS.md."""
+
+    def __init__(self, params: Params, data: DataSpec):
+        super().__init__(params, data)
+        others = [v for v in data.views if v not in VIEW_NAMES]
+        if others:
+            raise PipelineError(f"data.views names {', '.join(others)}, but data.source '{self.name}' holds only the "
+                                f"views of CONVENTIONS.md ({', '.join(VIEW_NAMES)}); a dataset's own views need its source")
 
     def open(self, root: Path, split: str, augment: bool = False, load_points: bool = False):
         from .dataset import MultiViewDataset
