@@ -21,33 +21,80 @@ def _training_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, help="run folder to create; default runs/<pipeline>-<date>-<time>")
     p.add_argument("--resume", type=Path, metavar="RUN", help="continue the run in RUN from its last checkpoint")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("--nproc", type=int, default=1, metavar="N",
+                   help="train in N processes on this machine (torch DDP through torchrun; one per GPU); "
+                        "train.batch_size is per process")
 
 
-def _trainer(args: argparse.Namespace):
+def _pipeline(args: argparse.Namespace):
+    """The pipeline of a fresh run, or None for --resume."""
     from ..config.loader import load_pipeline
-    from .datasets import dataset_root, ensure_dataset
-    from .train import resume, start
 
     pipeline = args.pipeline_option or args.pipeline
     if args.resume is not None:
         if pipeline or args.overrides or args.out:
             raise PipelineError("--resume RUN continues RUN with the pipeline stored in it; "
                                 "leave out the pipeline, --set and --out")
-        return resume(args.resume, args.data, quiet=args.quiet)
+        return None
     if not pipeline:
         raise PipelineError("name a pipeline, e.g. `recon run --pipeline enhanced_pix2vox_cpu` "
                             "(see `recon plugins --pipelines`), or --resume RUN")
-    spec = load_pipeline(pipeline, args.overrides)
-    root = ensure_dataset(spec, dataset_root(spec, args.data), progress=not args.quiet)
-    return start(spec, root, args.out, quiet=args.quiet)
+    return load_pipeline(pipeline, args.overrides)
+
+
+def _dataset(spec, args: argparse.Namespace) -> Path:
+    from . import distributed
+    from .datasets import dataset_root, ensure_dataset
+
+    root = dataset_root(spec, args.data)
+    return distributed.main_first(lambda: ensure_dataset(spec, root, progress=not args.quiet),
+                                  distributed.setup(spec.train.device))
+
+
+def _trainer(args: argparse.Namespace):
+    from .train import resume, start
+
+    spec = _pipeline(args)
+    if spec is None:
+        return resume(args.resume, args.data, quiet=args.quiet)
+    return start(spec, _dataset(spec, args), args.out, quiet=args.quiet)
+
+
+def _launch(args: argparse.Namespace) -> int:
+    """``--nproc N``: this command again in N processes under torchrun, the dataset made first
+    (here, once) so no process waits on it."""
+    from . import distributed
+
+    if args.nproc < 1:
+        raise PipelineError(f"--nproc must be 1 or more (got {args.nproc})")
+    if distributed.under_launcher():
+        raise PipelineError("--nproc starts the processes itself; under torchrun leave it out")
+    spec = _pipeline(args)
+    argv = (["--debug"] if args.debug else []) + [args.command]
+    if spec is not None:
+        argv += [args.pipeline_option or args.pipeline, *(a for s in args.overrides for a in ("--set", s))]
+        argv += ["--data", str(_dataset(spec, args))]
+    elif args.data is not None:
+        argv += ["--data", str(args.data)]
+    for flag, value in (("--out", args.out), ("--resume", args.resume)):
+        if value is not None:
+            argv += [flag, str(value)]
+    argv += [flag for flag, on in (("--quiet", args.quiet), ("--save-predictions", getattr(args, "save_predictions", False))) if on]
+    return distributed.launch(args.nproc, argv)
 
 
 def _train(args: argparse.Namespace):
+    from . import distributed
+
     trainer = _trainer(args)
     d = trainer.display
-    d.print(f"training '{trainer.spec.name}' on {trainer.device}: {len(trainer.train_set)} train, "
+    where = f"{trainer.dist.world} processes ({trainer.device.type})" if trainer.dist.active else trainer.device
+    d.print(f"training '{trainer.spec.name}' on {where}: {len(trainer.train_set)} train, "
             f"{len(trainer.val_set)} val samples from {trainer.data_root}; run folder {trainer.run.root}")
-    result = trainer.fit()
+    try:
+        result = trainer.fit()
+    finally:
+        distributed.shutdown()
     d.print(f"{result.stopped} after {result.epochs} epochs: best val IoU {result.best_val_iou:.4f} "
             f"(epoch {result.best_epoch + 1}), threshold {result.threshold:.3g}; checkpoints in {result.run.root / 'checkpoints'}")
     return trainer, result
@@ -68,6 +115,8 @@ def _print_evaluation(written, quiet: bool) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    if args.nproc != 1:
+        return _launch(args)
     _train(args)
     return 0
 
@@ -75,8 +124,12 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from ..evaluation.evaluate import evaluate_checkpoint
 
+    if args.nproc != 1:
+        return _launch(args)
     start = time.perf_counter()
     trainer, result = _train(args)
+    if not trainer.dist.is_main:  # rank 0 evaluates; the others are done
+        return 0
     written = evaluate_checkpoint(result.run.best, data=trainer.data_root, save_predictions=args.save_predictions,
                                   quiet=args.quiet)
     _print_evaluation(written, args.quiet)

@@ -13,19 +13,23 @@ from ..config.schema import TrainSpec
 from .device import autocast
 
 
-def epoch_generator(seed: int, epoch: int) -> torch.Generator:
-    """The generator of one epoch's order and worker seeds: a function of (seed, epoch) only, so
-    a resumed run sees the very order the uninterrupted one saw."""
+def epoch_generator(seed: int, epoch: int, rank: int = 0) -> torch.Generator:
+    """The generator of one epoch's order (rank 0's) and of a process's worker seeds: a function
+    of (seed, epoch, rank) only, so a resumed run sees the very order the uninterrupted one saw."""
     g = torch.Generator()
-    g.manual_seed(seed * 1_000_003 + epoch)
+    g.manual_seed(seed * 1_000_003 + epoch + 7_919 * rank)
     return g
 
 
 class EpochOrder(Sampler[int]):
-    """A permutation of ``n`` indices drawn from ``(seed, epoch)``, from position ``start`` on."""
+    """A permutation of ``n`` indices drawn from ``(seed, epoch)``, from position ``start`` on.
 
-    def __init__(self, n: int, seed: int, epoch: int, start: int = 0):
-        self.order = torch.randperm(n, generator=epoch_generator(seed, epoch)).tolist()[start:]
+    With ``world`` processes, process ``rank`` takes every ``world``-th position of it from its
+    own: their batches together are the single process's batch of ``world`` times the size.
+    """
+
+    def __init__(self, n: int, seed: int, epoch: int, start: int = 0, rank: int = 0, world: int = 1):
+        self.order = torch.randperm(n, generator=epoch_generator(seed, epoch)).tolist()[start + rank::world]
 
     def __iter__(self) -> Iterator[int]:
         return iter(self.order)
@@ -35,16 +39,19 @@ class EpochOrder(Sampler[int]):
 
 
 def make_loader(dataset: Dataset, batch_size: int, workers: int, *, seed: int = 0, epoch: int = 0,
-                shuffle: bool = False, start: int = 0, drop_last: bool = False) -> DataLoader:
+                shuffle: bool = False, start: int = 0, drop_last: bool = False, rank: int = 0, world: int = 1,
+                pin_memory: bool = False) -> DataLoader:
+    """``start`` counts samples of the whole (all processes') order; ``pin_memory`` lets the copies
+    to a GPU overlap (``to_device`` is non-blocking)."""
     from ..data import collate_views
 
     kw: dict[str, Any] = {}
     if shuffle:
-        kw["sampler"] = EpochOrder(len(dataset), seed, epoch, start)
-        # Worker seeds (and so the augmentation) come from the same (seed, epoch) generator.
-        kw["generator"] = epoch_generator(seed, epoch)
+        kw["sampler"] = EpochOrder(len(dataset), seed, epoch, start, rank, world)
+        # Worker seeds (and so the augmentation) come from the same (seed, epoch) generator, one per process.
+        kw["generator"] = epoch_generator(seed, epoch, rank)
     return DataLoader(dataset, batch_size=batch_size, num_workers=workers, collate_fn=collate_views,
-                      drop_last=drop_last, **kw)
+                      drop_last=drop_last, pin_memory=pin_memory, **kw)
 
 
 def to_device(batch: dict, device: torch.device) -> dict:
@@ -53,7 +60,8 @@ def to_device(batch: dict, device: torch.device) -> dict:
 
 def forward(model: torch.nn.Module, batch: dict, train: TrainSpec, device: torch.device):
     """The model's logits for a batch on ``device``, under the run's autocast, as float32."""
-    masks = batch.get("masks") if getattr(model.encoder, "uses_masks", False) else None
+    bare = getattr(model, "module", model)  # a DDP wrapper runs the forward; the stages live inside it
+    masks = batch.get("masks") if getattr(bare.encoder, "uses_masks", False) else None
     with autocast(train, device):
         out = model(batch["images"], batch["views"], masks=masks)
     return out.logits.float()

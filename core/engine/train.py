@@ -7,6 +7,9 @@ weights, and a checkpoint is only ever taken at a *boundary* (after an optimiser
 end of an epoch), where the saved state is the whole truth. An interruption between boundaries
 goes back to the last one: the half-accumulated gradients are dropped and the batch-norm
 statistics those batches moved are put back.
+
+Several processes (torch DDP, see :mod:`.distributed`) share one order and one set of metrics;
+each keeps its own random streams, which rank 0's checkpoints carry for every rank.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from ..evaluation.evaluate import val_threshold
 from ..evaluation.metrics import binarize, classification_scores, confusion_matrix
 from ..evaluation.thresholds import ThresholdSweep, choose_threshold
 from ..model.builder import build_loss, build_model
+from . import distributed
 from .checkpoint import (read_checkpoint, rng_state, save_checkpoint, set_rng_state, stored_pipeline,
                          update_checkpoint, without_pretrained)
 from .datasets import open_split
@@ -81,6 +85,7 @@ class Boundary:
     sums: dict[str, Any]
     rng: dict[str, Any]
     buffers: dict[str, torch.Tensor]
+    rank_rng: Optional[list[dict[str, Any]]] = None  # every process's streams, when there are several
 
 
 @dataclass
@@ -112,7 +117,8 @@ class Trainer:
                  quiet: bool = False, callbacks: Sequence[Callback] = ()):
         self.spec, self.run, self.data_root = spec, run, Path(data_root)
         t = self.cfg = spec.train
-        self.device = pick_device(t.device)
+        self.dist = distributed.setup(t.device)
+        self.device = distributed.device_for(pick_device(t.device), self.dist)
         if state is None:
             torch.manual_seed(t.seed)
             np.random.seed(t.seed)
@@ -122,6 +128,7 @@ class Trainer:
         # A resumed model's weights come from the checkpoint, not from a pretrained file.
         self.model = fast_layout(build_model(without_pretrained(spec) if state else spec).to(self.device), self.device)
         self.loss_fn = build_loss(spec).to(self.device)
+        distributed.seed_rank(t.seed, self.dist)
         trainable = [p for p in self.model.parameters() if p.requires_grad]
         self.optimizer = self.scheduler = None  # stays so for a pipeline with nothing to learn (a visual hull)
         if trainable:
@@ -134,11 +141,13 @@ class Trainer:
         self.scaler = grad_scaler(t, self.device)
         self.train_set = open_split(spec, self.data_root, "train", augment=True)
         self.val_set = open_split(spec, self.data_root, "val")
-        if len(self.train_set) == 0 or len(self.val_set) == 0:
+        fewest = self.dist.world
+        if len(self.train_set) < fewest or len(self.val_set) < fewest:
             raise ReconError(f"dataset {self.data_root} has {len(self.train_set)} train and {len(self.val_set)} "
-                             "val samples; training needs both (raise data.samples or the split fractions)")
+                             f"val samples; training in {fewest} process(es) needs at least {fewest} of each "
+                             "(raise data.samples or the split fractions)")
         self.callbacks = list(callbacks)
-        self.display = TrainingDisplay(t.epochs, quiet=quiet)
+        self.display = TrainingDisplay(t.epochs, quiet=quiet or not self.dist.is_main)
         self.epoch = self.step = 0
         self.sums = EpochSums()
         self.best_iou, self.best_epoch, self.since_best = -math.inf, -1, 0
@@ -146,6 +155,9 @@ class Trainer:
         self.writer = None  # a tensorboard SummaryWriter while fit() runs, when tensorboard is installed
         if state is not None:
             self._load_state(state)
+        # The training steps run through ``net`` (DDP when several processes); ``model`` stays bare.
+        # train.sync_batchnorm awaits its field in TrainSpec (config/schema.py).
+        self.net = distributed.wrap(self.model, self.device, self.dist, getattr(t, "sync_batchnorm", False))
         self._boundary = self._mark()
         self._consistent = True
 
@@ -153,7 +165,9 @@ class Trainer:
 
     def _mark(self) -> Boundary:
         buffers = {k: v.detach().clone() for k, v in self.model.named_buffers()}
-        return Boundary(self.epoch, self.step, self.sums.to_dict(), rng_state(), buffers)
+        rng = rng_state()
+        ranks = distributed.all_gather(rng, self.dist) if self.dist.active else None
+        return Boundary(self.epoch, self.step, self.sums.to_dict(), rng, buffers, ranks)
 
     def _state(self, b: Boundary) -> dict[str, Any]:
         return {
@@ -163,14 +177,21 @@ class Trainer:
             "best": {"val_iou": self.best_iou, "epoch": self.best_epoch, "since": self.since_best},
             "threshold": self.threshold, "threshold_source": "val-raw",
             "data_root": str(self.data_root),
+            "world_size": self.dist.world, **({"rank_rng": b.rank_rng} if b.rank_rng else {}),
         }
 
     def _save(self, path: Path) -> None:
-        save_checkpoint(path, spec=self.spec, model=self.model, **self._state(self._boundary))
+        if self.dist.is_main:
+            save_checkpoint(path, spec=self.spec, model=self.model, **self._state(self._boundary))
 
     def _load_state(self, state: dict) -> None:
         if self.optimizer is None or "optimizer" not in state:
             raise CheckpointError(f"{self.run.last} holds no training state to resume: its pipeline has nothing to train")
+        saved_world = state.get("world_size", 1)
+        if state.get("step", 0) and saved_world != self.dist.world:
+            raise CheckpointError(
+                f"{self.run.last} was saved mid-epoch by {saved_world} process(es), and its step counts their "
+                f"global batches; resume it with --nproc {saved_world} (from an epoch boundary any number will do)")
         try:
             self.model.load_state_dict(state["model"])
             self.optimizer.load_state_dict(state["optimizer"])
@@ -183,7 +204,12 @@ class Trainer:
             self.threshold = state["threshold"]
         except (KeyError, RuntimeError, ValueError) as e:
             raise CheckpointError(f"{self.run.last} does not hold a resumable training state: {e}") from e
-        set_rng_state(state["rng"])
+        ranks = state.get("rank_rng")
+        if ranks and len(ranks) == self.dist.world:
+            set_rng_state(ranks[self.dist.rank])
+        else:
+            set_rng_state(state["rng"])
+            distributed.seed_rank(self.cfg.seed + self.epoch, self.dist)
 
     # The loop ---------------------------------------------------------------------------
 
@@ -191,7 +217,7 @@ class Trainer:
         if self.optimizer is None:
             return self._without_training()
         t = self.cfg
-        self.writer = _optional_tensorboard(self.run)
+        self.writer = _optional_tensorboard(self.run) if self.dist.is_main else None
         stopped = "finished"
         try:
             while self.epoch < t.epochs:
@@ -215,7 +241,7 @@ class Trainer:
         """A model with no trainable parameter: validated once and checkpointed as it is."""
         val = self._validate()
         self.best_iou, self.best_epoch, self.threshold = val["val_iou"], 0, val["val_threshold"]
-        for path in (self.run.best, self.run.last):
+        for path in (self.run.best, self.run.last) if self.dist.is_main else ():
             save_checkpoint(path, spec=self.spec, model=self.model, epoch=0, threshold=self.threshold,
                             threshold_source="val-raw")
         self.display.print(f"nothing to train in '{self.spec.name}': val IoU {self.best_iou:.4f}")
@@ -225,29 +251,34 @@ class Trainer:
     def _store_val_threshold(self) -> None:
         """Choose the threshold of best.pt on val, after post-processing, and store it there.
 
-        The model is left holding the best weights.
+        The model is left holding the best weights. Rank 0's job alone, on the whole val split.
         """
-        if self.spec.eval.threshold != "val" or not self.run.best.is_file():
+        if not self.dist.is_main or self.spec.eval.threshold != "val" or not self.run.best.is_file():
             return
         self.model.load_state_dict(read_checkpoint(self.run.best)["model"])
         self.threshold, sweep = val_threshold(self.model, self.spec, self.data_root, self.device)
         update_checkpoint(self.run.best, threshold=self.threshold, threshold_source="val",
                           val_sweep={str(k): v for k, v in sweep.items()}, val_sweep_of=list(self.spec.eval.sweep))
 
+    def _global_batch(self) -> int:
+        return self.cfg.batch_size * self.dist.world
+
     def _batches_per_epoch(self) -> int:
         t = self.cfg
-        n = len(self.train_set)
+        n, size = len(self.train_set), self._global_batch()
         # A ragged last batch of one would break batch norm; it joins the next epoch's order instead.
-        batches = n // t.batch_size if n >= t.batch_size else 1
+        batches = n // size if n >= size else 1
         return min(batches, t.max_steps_per_epoch or batches)
 
     def _epoch(self) -> None:
         t, device = self.cfg, self.device
         n_batches = self._batches_per_epoch()
         windows = math.ceil(n_batches / t.accumulation_steps)
+        size = self._global_batch()
         loader = make_loader(self.train_set, t.batch_size, self.spec.data.num_workers, seed=t.seed, epoch=self.epoch,
-                             shuffle=True, start=self.step * t.accumulation_steps * t.batch_size,
-                             drop_last=len(self.train_set) >= t.batch_size)
+                             shuffle=True, start=self.step * t.accumulation_steps * size,
+                             drop_last=len(self.train_set) >= size, rank=self.dist.rank, world=self.dist.world,
+                             pin_memory=device.type == "cuda")
         self.display.start_epoch(self.epoch, windows, done=self.step)
         start = time.perf_counter()
         self.model.train()
@@ -255,8 +286,9 @@ class Trainer:
         for window in range(self.step, windows):
             first = window * t.accumulation_steps
             size = min(t.accumulation_steps, n_batches - first)
-            for _ in range(size):
-                self._train_batch(batches, size)
+            for i in range(size):
+                with distributed.grad_sync(self.net, sync=i == size - 1):
+                    self._train_batch(batches, size)
             self._consistent = False
             self._optimizer_step()
             self.step = window + 1
@@ -291,16 +323,30 @@ class Trainer:
         t0 = time.perf_counter()
         batch = to_device(next(batches), self.device)
         t1 = time.perf_counter()
-        logits = forward(self.model, batch, self.cfg, self.device)
+        logits = forward(self.net, batch, self.cfg, self.device)
         total, terms = self.loss_fn.breakdown(logits, batch["voxels"])
-        value = float(total.detach())  # one sync per batch: the loss is checked and logged anyway
+        value, terms, samples = self._across_ranks(total, terms, len(batch["ids"]))
         t2 = time.perf_counter()
         if not math.isfinite(value):
             self._non_finite(value, terms)
         self.scaler.scale(total / window_size).backward()
         _sync(self.device)
         t3 = time.perf_counter()
-        self.sums.add(value, terms, len(batch["ids"]), (t1 - t0, t2 - t1, t3 - t2))
+        self.sums.add(value, terms, samples, (t1 - t0, t2 - t1, t3 - t2))
+
+    def _across_ranks(self, total: torch.Tensor, terms: dict[str, torch.Tensor], samples: int):
+        """The batch's loss and terms as floats, averaged over the processes, and its samples summed.
+
+        One sync per batch: the loss is checked and logged anyway. Shared by all processes, so a
+        non-finite loss on any one stops them all (one left behind would wait in the gradient
+        all-reduce for ever) and every process keeps the same sums.
+        """
+        if not self.dist.active:
+            return float(total.detach()), terms, samples
+        values = torch.stack([total.detach().float(), *(v.detach().float() for v in terms.values())]).tolist()
+        summed = distributed.all_sum(values + [samples], self.device, self.dist)
+        world = self.dist.world
+        return float(summed[0]) / world, dict(zip(terms, summed[1:-1] / world)), int(summed[-1])
 
     def _optimizer_step(self) -> None:
         if self.cfg.grad_clip:
@@ -328,7 +374,9 @@ class Trainer:
         sweep = ThresholdSweep(thresholds)
         confusion = {th: np.zeros((2, 2), np.int64) for th in thresholds}
         loss, terms, batches = 0.0, {}, 0
-        loader = make_loader(self.val_set, e.batch_size, self.spec.data.num_workers)
+        # Each process validates every world-th sample; the sums below are then all-reduced.
+        shard = torch.utils.data.Subset(self.val_set, range(self.dist.rank, len(self.val_set), self.dist.world))
+        loader = make_loader(shard, e.batch_size, self.spec.data.num_workers)
         for batch, probs, logits in predict(self.model, loader, self.cfg, self.device):
             total, parts = self.loss_fn.breakdown(logits, batch["voxels"])
             loss, batches = loss + float(total), batches + 1
@@ -338,13 +386,33 @@ class Trainer:
             sweep.update(probs, gt)
             for th in thresholds:
                 confusion[th] += confusion_matrix(binarize(probs, th), gt)
-        ious = sweep.compute()
+        if self.dist.active:
+            loss, terms, batches, ious, confusion = self._val_across_ranks(loss, terms, batches, sweep, confusion)
+        else:
+            ious = sweep.compute()
         best = choose_threshold(ious)
         return {
             "val_loss": loss / batches, "val_terms": {k: v / batches for k, v in terms.items()},
             "val_iou": ious[best], "val_accuracy": classification_scores(confusion[best])["accuracy"],
             "val_threshold": best, "time_val": time.perf_counter() - start,
         }
+
+    def _val_across_ranks(self, loss: float, terms: dict[str, float], batches: int, sweep: ThresholdSweep,
+                          confusion: dict[float, np.ndarray]):
+        """The validation sums of all processes: the per-sample IoU means come back as sums over
+        each process's samples, so the result is the mean over the whole split."""
+        n = len(range(self.dist.rank, len(self.val_set), self.dist.world))
+        ious = sweep.compute()
+        thresholds = list(confusion)
+        flat = ([loss, batches, n, *terms.values(), *(ious[th] * n for th in thresholds)]
+                + [c for th in thresholds for c in confusion[th].ravel()])
+        s = distributed.all_sum(flat, self.device, self.dist)
+        k, m = len(terms), len(thresholds)
+        loss, batches, total = s[0], int(s[1]), s[2]
+        terms = dict(zip(terms, s[3:3 + k]))
+        ious = {th: float(v / total) for th, v in zip(thresholds, s[3 + k:3 + k + m])}
+        cells = s[3 + k + m:].astype(np.int64).reshape(m, 2, 2)
+        return float(loss), terms, batches, ious, dict(zip(thresholds, cells))
 
     def _record(self, val: dict[str, Any], train_seconds: float) -> dict[str, Any]:
         s = self.sums
@@ -361,6 +429,8 @@ class Trainer:
         }
 
     def _log(self, record: dict[str, Any]) -> None:
+        if not self.dist.is_main:
+            return
         self.run.append_metrics(record)
         writer = self.writer
         if writer is None:
@@ -388,15 +458,21 @@ class Trainer:
         else:
             message = f"interrupted during an optimiser step; {self.run.last} keeps the state before it"
         message += f". Resume with: recon train --resume {self.run.root}"
-        self.display.console.print(message, highlight=False)  # even when quiet: the user must know how to go on
+        if self.dist.is_main:  # even when quiet: the user must know how to go on
+            self.display.console.print(message, highlight=False)
         return Interrupted(message)
 
 
 def start(spec: PipelineSpec, data_root: Path, out: Optional[str | Path] = None, *, quiet: bool = False,
           callbacks: Sequence[Callback] = ()) -> Trainer:
     """A trainer for a fresh run in ``out`` (default ``runs/<pipeline>-<time>``)."""
-    run = RunFolder.new(out, spec.name)
-    run.pipeline.write_text(dump_pipeline(spec))
+    def new_folder() -> Path:
+        run = RunFolder.new(out, spec.name)
+        run.pipeline.write_text(dump_pipeline(spec))
+        return run.root
+
+    # Rank 0 names the folder: the processes' clocks may disagree on the second in the default name.
+    run = RunFolder(distributed.main_first(new_folder, distributed.setup(spec.train.device)))
     return Trainer(spec, data_root, run, quiet=quiet, callbacks=callbacks)
 
 
@@ -408,6 +484,7 @@ def resume(run_dir: str | Path, data_root: Path | None = None, *, quiet: bool = 
     run = RunFolder.existing(run_dir, need="last")
     state = read_checkpoint(run.last)
     spec = stored_pipeline(state, run.last)
-    run.keep_metrics_before(state["epoch"])
+    if distributed.setup(spec.train.device).is_main:
+        run.keep_metrics_before(state["epoch"])
     root = Path(data_root) if data_root is not None else Path(state.get("data_root") or dataset_root(spec))
     return Trainer(spec, root, run, state=state, quiet=quiet, callbacks=callbacks)
