@@ -3,95 +3,192 @@
 Every figure is a median over repeats after warm-up, and each is set beside the bare encoder on
 the same images, so the ratios hold from machine to machine better than the seconds do. Models
 are built with random initialisation: weights do not change speed, and bench runs offline.
+
+The data side is timed on a small dataset generated in a temporary folder at the pipeline's
+image size and resolution: generation samples/s, and the loader's samples/s (the pipeline's batch
+size, two workers) set beside the training step's. Peak memory is per phase: the resident set
+(Linux's VmHWM, reset before each phase) on the CPU, the allocator's peak on CUDA.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import resource
 import statistics
+import tempfile
 import time
-from contextlib import nullcontext
-from typing import Any, Callable
+from contextlib import contextmanager, nullcontext
+from pathlib import Path
+from typing import Any, Callable, Iterator
 
 import torch
 
 from .config.loader import load_pipeline
-from .engine.device import fast_layout
+from .engine.device import fast_layout, pick_device
 from .model.builder import build_loss, build_model, build_postproc
 
+# Samples in the generated dataset that the loader is timed on: a few batches after warm-up.
+DATA_SAMPLES = 48
 
-def median_seconds(fn: Callable[[], Any], repeats: int, warmup: int = 2) -> float:
-    for _ in range(warmup):
+
+def median_seconds(fn: Callable[[], Any], repeats: int, warmup: int = 2, device: torch.device | None = None) -> float:
+    def once():
         fn()
+        if device is not None and device.type == "cuda":  # launches are asynchronous
+            torch.cuda.synchronize(device)
+
+    for _ in range(warmup):
+        once()
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        fn()
+        once()
         times.append(time.perf_counter() - start)
     return statistics.median(times)
 
 
 def peak_rss_mib() -> float:
+    """The process's peak resident set since it began (or since :func:`peak_memory` reset it)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+@contextmanager
+def peak_memory(device: torch.device) -> Iterator[dict[str, float]]:
+    """``{"mib": peak}`` of the block: the allocator's on CUDA, the resident set's on the CPU.
+
+    On the CPU the peak is reset first (``/proc/self/clear_refs``, Linux), so training is not
+    billed for inference's peak; where that is refused, the figure is the process's peak so far.
+    """
+    out: dict[str, float] = {}
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    else:
+        try:
+            Path("/proc/self/clear_refs").write_text("5")
+        except OSError:
+            pass
+    yield out
+    out["mib"] = torch.cuda.max_memory_allocated(device) / 2**20 if device.type == "cuda" else peak_rss_mib()
+
+
+def fold_batchnorm(module: torch.nn.Module) -> int:
+    """Fold each eval-mode BatchNorm into the convolution registered just before it; the count.
+
+    Registration order is data-flow order in Sequential containers and in torchvision/timm blocks
+    (conv1, bn1, ...); elsewhere it need not be, so :func:`bench` checks the folded model's output.
+    """
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    convs = (torch.nn.Conv1d, torch.nn.Conv2d, torch.nn.Conv3d)
+    norms = (torch.nn.BatchNorm1d, torch.nn.BatchNorm2d, torch.nn.BatchNorm3d)
+    folded = 0
+    for parent in list(module.modules()):
+        children = list(parent.named_children())
+        for (conv_name, conv), (bn_name, bn) in zip(children, children[1:]):
+            if isinstance(conv, convs) and isinstance(bn, norms) and bn.track_running_stats \
+                    and bn.num_features == conv.out_channels:
+                setattr(parent, conv_name, fuse_conv_bn_eval(conv.eval(), bn.eval()))
+                setattr(parent, bn_name, torch.nn.Identity())
+                folded += 1
+    return folded
+
+
+def _inputs(spec, batch: int, device: torch.device):
+    views, size = len(spec.data.views), spec.data.image_size
+    g = torch.Generator().manual_seed(0)
+    one = torch.randn(1, views, 3, size, size, generator=g)
+    many = torch.randn(batch, views, 3, size, size, generator=g)
+    masks = (torch.rand(batch, views, size, size, generator=g) > 0.5).float()
+    return one.to(device), many.to(device), masks.to(device)
+
+
 def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int = 8,
-          channels_last: bool = False, bfloat16: bool = False, train: bool = True) -> dict[str, Any]:
+          channels_last: bool = False, bfloat16: bool = False, float16: bool = False, train: bool = True,
+          device: str = "cpu", fold_bn: bool = False, compile: bool = False, data: bool = True) -> dict[str, Any]:
     spec = load_pipeline(pipeline, list(overrides))
     for stage in (spec.model.encoder, spec.model.fuser, spec.model.decoder):
         if "weights" in stage.params:  # random initialisation: the convention for every `weights`
             stage.params["weights"] = "none"
-    model = build_model(spec)
-    chain = build_postproc(spec)
-    views, size = tuple(spec.data.views), spec.data.image_size
+    dev = pick_device(device)
+    model = build_model(spec).to(dev)
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16) if bfloat16 else nullcontext()
-    g = torch.Generator().manual_seed(0)
-    one = torch.randn(1, len(views), 3, size, size, generator=g)
-    many = torch.randn(batch, len(views), 3, size, size, generator=g)
-    masks = (torch.rand(batch, len(views), size, size, generator=g) > 0.5).float()
+    dtype = torch.bfloat16 if bfloat16 else torch.float16 if float16 else None
+    autocast = torch.autocast(dev.type, dtype=dtype) if dtype is not None else nullcontext()
+    one, many, masks = _inputs(spec, batch, dev)
+    out: dict[str, Any] = {"pipeline": spec.name, "device": str(dev), "views": len(spec.data.views),
+                           "image_size": spec.data.image_size, "resolution": spec.data.resolution, "batch": batch,
+                           "threads": torch.get_num_threads(), "autocast": str(dtype).replace("torch.", "") if dtype else None,
+                           "parameters": sum(p.numel() for p in model.parameters())}
+    out.update(_bench_inference(spec, model, one, many, masks, autocast, repeats, dev, fold_bn, compile))
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    if train and trainable:
+        out.update(_bench_training(spec, model, many, masks, autocast, max(2, repeats // 2), dev))
+    if data:
+        out.update(_bench_data(spec, out.get("train_samples_s")))
+    return out
+
+
+def _bench_inference(spec, model, one, many, masks, autocast, repeats, device, fold_bn, compile) -> dict[str, Any]:
+    views = tuple(spec.data.views)
+    chain = build_postproc(spec)
     threshold = spec.eval.threshold if isinstance(spec.eval.threshold, float) else 0.5
+    out: dict[str, Any] = {}
+    net = model.eval()
+    if fold_bn or compile:  # a copy: training is timed on the model as the trainer has it
+        net = copy.deepcopy(model).eval()
+    with torch.inference_mode():
+        if fold_bn:
+            reference = net(many, views, masks=masks).logits
+            out["folded_batchnorms"] = fold_batchnorm(net)
+            out["fold_bn_max_abs_diff"] = float((net(many, views, masks=masks).logits - reference).abs().max())
+    if compile:
+        start = time.perf_counter()
+        net = torch.compile(net)
+        with torch.inference_mode():
+            net(one, views, masks=masks[:1])
+        out["compile_s"] = time.perf_counter() - start
 
     def run_model(x):
-        return model(x, views, masks=masks[: len(x)])
+        return net(x, views, masks=masks[: len(x)])
 
     def run_encoder(x):
         return model.encoder(x, masks=masks[: len(x)]) if model.encoder.uses_masks else model.encoder(x)
 
     def full(x):
         logits = run_model(x).logits
-        return chain(torch.sigmoid(logits.float()).numpy(), threshold)
+        return chain(torch.sigmoid(logits.float()).cpu().numpy(), threshold)
 
-    out: dict[str, Any] = {"pipeline": spec.name, "views": len(views), "image_size": size,
-                           "resolution": spec.data.resolution, "batch": batch, "threads": torch.get_num_threads(),
-                           "parameters": sum(p.numel() for p in model.parameters())}
-    model.eval()
-    with torch.inference_mode(), autocast:
-        enc1 = median_seconds(lambda: run_encoder(one), repeats)
-        mod1 = median_seconds(lambda: run_model(one), repeats)
-        full1 = median_seconds(lambda: full(one), repeats)
-        encb = median_seconds(lambda: run_encoder(many), max(2, repeats // 2), warmup=1)
-        modb = median_seconds(lambda: run_model(many), max(2, repeats // 2), warmup=1)
+    with torch.inference_mode(), autocast, peak_memory(device) as peak:
+        enc1 = median_seconds(lambda: run_encoder(one), repeats, device=device)
+        mod1 = median_seconds(lambda: run_model(one), repeats, device=device)
+        full1 = median_seconds(lambda: full(one), repeats, device=device)
+        encb = median_seconds(lambda: run_encoder(many), max(2, repeats // 2), warmup=1, device=device)
+        modb = median_seconds(lambda: run_model(many), max(2, repeats // 2), warmup=1, device=device)
+    batch = len(many)
     out.update({
         "encoder_s": enc1, "model_s": mod1, "model_postproc_s": full1,
         "model_over_encoder": mod1 / enc1, "model_postproc_over_encoder": full1 / enc1,
         "throughput_samples_s": batch / modb, "encoder_throughput_samples_s": batch / encb,
-        "batch_model_over_encoder": modb / encb, "peak_rss_inference_mib": peak_rss_mib(),
+        "batch_model_over_encoder": modb / encb, "peak_memory_inference_mib": peak["mib"],
     })
-    trainable = [p for p in model.parameters() if p.requires_grad]
-    if train and trainable:
-        out.update(_bench_training(spec, model, many, masks, views, autocast, max(2, repeats // 2)))
     return out
 
 
-def _bench_training(spec, model, images, masks, views, autocast, repeats) -> dict[str, Any]:
-    loss_fn = build_loss(spec)
-    target = (torch.rand(images.shape[0], *(spec.data.resolution,) * 3) > 0.8).float()
+def _bench_training(spec, model, images, masks, autocast, repeats, device) -> dict[str, Any]:
+    views = tuple(spec.data.views)
+    loss_fn = build_loss(spec).to(device)
+    target = (torch.rand(images.shape[0], *(spec.data.resolution,) * 3) > 0.8).float().to(device)
     optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-4)
-    fast_layout(model, torch.device("cpu"))  # as the trainer lays the model out
+    fast_layout(model, device)  # as the trainer lays the model out
     model.train()
 
     def step():
@@ -107,33 +204,63 @@ def _bench_training(spec, model, images, masks, views, autocast, repeats) -> dic
             feats = model.encoder(images, masks=masks) if model.encoder.uses_masks else model.encoder(images)
         feats.float().mean().backward()
 
-    enc = median_seconds(encoder_step, repeats, warmup=1)
-    full = median_seconds(step, repeats, warmup=1)
+    with peak_memory(device) as peak:
+        enc = median_seconds(encoder_step, repeats, warmup=1, device=device)
+        full = median_seconds(step, repeats, warmup=1, device=device)
     return {"train_step_s": full, "encoder_fwd_bwd_s": enc, "train_step_over_encoder": full / enc,
-            "train_samples_s": images.shape[0] / full, "peak_rss_training_mib": peak_rss_mib()}
+            "train_samples_s": images.shape[0] / full, "peak_memory_training_mib": peak["mib"]}
+
+
+def _bench_data(spec, train_samples_s: float | None) -> dict[str, Any]:
+    """Generation and loading of a small dataset at the pipeline's sizes, in a temporary folder."""
+    from .data import generate_dataset
+    from .data.bench import bench_loader
+
+    with tempfile.TemporaryDirectory(prefix="recon-bench-") as tmp:
+        start = time.perf_counter()
+        generate_dataset(tmp, spec.data, progress=False, samples=DATA_SAMPLES)
+        generation = DATA_SAMPLES / (time.perf_counter() - start)
+        loader = bench_loader(tmp, batch_size=spec.train.batch_size, workers=2)
+    out = {"generation_samples_s": generation, "loader_samples_s": loader, "loader_workers": 2,
+           "loader_batch": spec.train.batch_size}
+    if train_samples_s:
+        out["loader_over_training"] = loader / train_samples_s
+    return out
 
 
 def _print_table(result: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table("measure", "value", title=f"recon bench: {result['pipeline']} "
+    table = Table("measure", "value", title=f"recon bench: {result['pipeline']} on {result['device']} "
                   f"({result['views']} views, {result['image_size']} px, {result['resolution']}^3, "
-                  f"{result['threads']} threads)")
+                  f"{result['threads']} threads, autocast {result['autocast'] or 'off'})")
     rows = [
         ("inference, 1 sample: model / bare encoder", f"{result['model_over_encoder']:.3f}x "
          f"({result['model_s'] * 1e3:.1f} ms / {result['encoder_s'] * 1e3:.1f} ms)"),
         ("  with post-processing / bare encoder", f"{result['model_postproc_over_encoder']:.3f}x"),
         (f"throughput, batch {result['batch']}", f"{result['throughput_samples_s']:.2f} samples/s "
          f"({result['batch_model_over_encoder']:.3f}x the encoder's time)"),
-        ("peak RSS after inference", f"{result['peak_rss_inference_mib']:.0f} MiB"),
+        ("peak memory, inference", f"{result['peak_memory_inference_mib']:.0f} MiB"),
     ]
+    if "folded_batchnorms" in result:
+        rows.append(("batch norms folded (max |change| of logits)",
+                     f"{result['folded_batchnorms']} ({result['fold_bn_max_abs_diff']:.2e})"))
+    if "compile_s" in result:
+        rows.append(("torch.compile, first call", f"{result['compile_s']:.1f} s"))
     if "train_step_s" in result:
         rows += [
             ("training step / encoder fwd+bwd", f"{result['train_step_over_encoder']:.3f}x "
              f"({result['train_step_s']:.3f} s / {result['encoder_fwd_bwd_s']:.3f} s)"),
             ("training samples/s", f"{result['train_samples_s']:.2f}"),
-            ("peak RSS after training steps", f"{result['peak_rss_training_mib']:.0f} MiB"),
+            ("peak memory, training steps", f"{result['peak_memory_training_mib']:.0f} MiB"),
+        ]
+    if "loader_samples_s" in result:
+        rows += [
+            (f"loader samples/s (batch {result['loader_batch']}, {result['loader_workers']} workers)",
+             f"{result['loader_samples_s']:.1f}" + (f" ({result['loader_over_training']:.1f}x training)"
+                                                    if "loader_over_training" in result else "")),
+            ("dataset generation samples/s", f"{result['generation_samples_s']:.1f}"),
         ]
     for row in rows:
         table.add_row(*row)
@@ -142,7 +269,9 @@ def _print_table(result: dict[str, Any]) -> None:
 
 def run_bench(args: argparse.Namespace) -> int:
     result = bench(args.pipeline, args.overrides, repeats=args.repeats, batch=args.batch,
-                   channels_last=args.channels_last, bfloat16=args.bfloat16, train=not args.no_train)
+                   channels_last=args.channels_last, bfloat16=args.bfloat16, float16=args.float16,
+                   train=not args.no_train, device=args.device, fold_bn=args.fold_bn, compile=args.compile,
+                   data=not args.no_data)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -159,7 +288,13 @@ def register(sub) -> None:
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--channels-last", action="store_true")
-    p.add_argument("--bfloat16", action="store_true", help="bfloat16 autocast on the CPU")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto")
+    precision = p.add_mutually_exclusive_group()
+    precision.add_argument("--bfloat16", action="store_true", help="bfloat16 autocast (the CPU's mixed precision)")
+    precision.add_argument("--float16", action="store_true", help="float16 autocast (CUDA's mixed precision)")
+    p.add_argument("--fold-bn", action="store_true", help="fold batch norms into convolutions for inference")
+    p.add_argument("--compile", action="store_true", help="torch.compile the model for inference")
     p.add_argument("--no-train", action="store_true", help="skip the training-step figures")
+    p.add_argument("--no-data", action="store_true", help="skip dataset generation and loader figures")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run_bench)
