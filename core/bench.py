@@ -268,6 +268,10 @@ def _print_table(result: dict[str, Any]) -> None:
 
 
 def run_bench(args: argparse.Namespace) -> int:
+    if args.threads:
+        # On a loaded machine fewer threads than cores can be many times faster: OpenMP's
+        # barriers wait for every thread, and a descheduled one stalls them all.
+        torch.set_num_threads(args.threads)
     result = bench(args.pipeline, args.overrides, repeats=args.repeats, batch=args.batch,
                    channels_last=args.channels_last, bfloat16=args.bfloat16, float16=args.float16,
                    train=not args.no_train, device=args.device, fold_bn=args.fold_bn, compile=args.compile,
@@ -289,6 +293,7 @@ def register(sub) -> None:
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--channels-last", action="store_true")
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto")
+    p.add_argument("--threads", type=int, help="CPU threads (torch.set_num_threads); default: torch's")
     precision = p.add_mutually_exclusive_group()
     precision.add_argument("--bfloat16", action="store_true", help="bfloat16 autocast (the CPU's mixed precision)")
     precision.add_argument("--float16", action="store_true", help="float16 autocast (CUDA's mixed precision)")
