@@ -152,10 +152,13 @@ def _bench_inference(spec, model, one, many, masks, autocast, repeats, device, f
             out["fold_bn_max_abs_diff"] = float((net(many, views, masks=masks).logits - reference).abs().max())
     if compile:
         start = time.perf_counter()
-        net = torch.compile(net)
-        with torch.inference_mode():
-            net(one, views, masks=masks[:1])
-        out["compile_s"] = time.perf_counter() - start
+        compiled = torch.compile(net)
+        try:
+            with torch.inference_mode():
+                compiled(one, views, masks=masks[:1])
+            net, out["compile_s"] = compiled, time.perf_counter() - start
+        except Exception as e:  # dynamo's errors have no common base; the figures then stay eager
+            out["compile_error"] = f"{type(e).__name__}: {str(e).strip().splitlines()[0]}"
 
     def run_model(x):
         return net(x, views, masks=masks[: len(x)])
@@ -248,6 +251,8 @@ def _print_table(result: dict[str, Any]) -> None:
                      f"{result['folded_batchnorms']} ({result['fold_bn_max_abs_diff']:.2e})"))
     if "compile_s" in result:
         rows.append(("torch.compile, first call", f"{result['compile_s']:.1f} s"))
+    if "compile_error" in result:
+        rows.append(("torch.compile failed (eager figures)", result["compile_error"]))
     if "train_step_s" in result:
         rows += [
             ("training step / encoder fwd+bwd", f"{result['train_step_over_encoder']:.3f}x "
