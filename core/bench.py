@@ -101,6 +101,15 @@ def fold_batchnorm(module: torch.nn.Module) -> int:
     return folded
 
 
+def _scramble_batchnorm(module: torch.nn.Module) -> None:
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for bn in module.modules():
+            if isinstance(bn, torch.nn.modules.batchnorm._BatchNorm) and bn.track_running_stats:
+                bn.running_mean.copy_(torch.randn(bn.num_features, generator=g) * 0.1)
+                bn.running_var.copy_(torch.rand(bn.num_features, generator=g) + 0.5)
+
+
 def _inputs(spec, batch: int, device: torch.device):
     views, size = len(spec.data.views), spec.data.image_size
     g = torch.Generator().manual_seed(0)
@@ -119,8 +128,10 @@ def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int
             stage.params["weights"] = "none"
     dev = pick_device(device)
     model = build_model(spec).to(dev)
-    if channels_last:
-        model = model.to(memory_format=torch.channels_last)
+    if channels_last:  # the 2D convolutions only: channels_last is a 4D layout, and Conv3d weights are 5D
+        for module in model.modules():
+            if isinstance(module, torch.nn.Conv2d):
+                module.to(memory_format=torch.channels_last)
     dtype = torch.bfloat16 if bfloat16 else torch.float16 if float16 else None
     autocast = torch.autocast(dev.type, dtype=dtype) if dtype is not None else nullcontext()
     one, many, masks = _inputs(spec, batch, dev)
@@ -147,6 +158,7 @@ def _bench_inference(spec, model, one, many, masks, autocast, repeats, device, f
         net = copy.deepcopy(model).eval()
     with torch.inference_mode():
         if fold_bn:
+            _scramble_batchnorm(net)  # fresh statistics are nearly an identity, which would hide a wrong fold
             reference = net(many, views, masks=masks).logits
             out["folded_batchnorms"] = fold_batchnorm(net)
             out["fold_bn_max_abs_diff"] = float((net(many, views, masks=masks).logits - reference).abs().max())
