@@ -38,6 +38,7 @@ class TrainSpec(Strict):
     device: str = Field("auto", description="auto, cpu, cuda or cuda:N")
     seed: int = 0
     max_steps_per_epoch: Optional[int] = Field(None, ge=1, description="cap on batches per epoch (quick runs)")
+    sync_batchnorm: bool = Field(False, description="SyncBatchNorm across DDP processes (CUDA only)")
 
 
 class EvalSpec(Strict):

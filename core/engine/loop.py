@@ -83,9 +83,14 @@ def predict(model: torch.nn.Module, loader: DataLoader, train: TrainSpec, device
         yield batch, torch.sigmoid(logits).cpu().numpy(), logits
 
 
+# Batch entries with a view axis beside the images: masks, and a dataset source's cameras.
+PER_VIEW_KEYS = ("masks", "cameras", "renderings")
+
+
 def select_views(batch: dict, views: Sequence[str]) -> dict:
     index = [list(batch["views"]).index(v) for v in views]
     out = dict(batch, views=tuple(views), images=batch["images"][:, index])
-    if torch.is_tensor(batch.get("masks")):
-        out["masks"] = batch["masks"][:, index]
+    for key in PER_VIEW_KEYS:
+        if torch.is_tensor(batch.get(key)):
+            out[key] = batch[key][:, index]
     return out

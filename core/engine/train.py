@@ -156,8 +156,7 @@ class Trainer:
         if state is not None:
             self._load_state(state)
         # The training steps run through ``net`` (DDP when several processes); ``model`` stays bare.
-        # train.sync_batchnorm awaits its field in TrainSpec (config/schema.py).
-        self.net = distributed.wrap(self.model, self.device, self.dist, getattr(t, "sync_batchnorm", False))
+        self.net = distributed.wrap(self.model, self.device, self.dist, t.sync_batchnorm)
         self._boundary = self._mark()
         self._consistent = True
 

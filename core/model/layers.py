@@ -22,6 +22,7 @@ class Conv3d(nn.Conv3d):
             and self.padding_mode == "zeros"
             and isinstance(self.padding, tuple)
             and torch.backends.mkldnn.is_available()
+            and not torch.compiler.is_compiling()  # torch.compile cannot trace the oneDNN call
         ):
             return torch.mkldnn_convolution(input, weight, bias, self.padding, self.stride, self.dilation, self.groups)
         return super()._conv_forward(input, weight, bias)
