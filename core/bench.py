@@ -33,7 +33,10 @@ from .model.builder import build_loss, build_model, build_postproc
 DATA_SAMPLES = 48
 
 
-def median_seconds(fn: Callable[[], Any], repeats: int, warmup: int = 2, device: torch.device | None = None) -> float:
+def wall_seconds(fn: Callable[[], Any], repeats: int, warmup: int = 2, device: torch.device | None = None,
+                 reduce: Callable[[list[float]], float] = statistics.median) -> float:
+    """Wall time of ``fn`` over ``repeats`` calls after ``warmup``: the median by default; the
+    minimum (``reduce=min``) is the figure least disturbed on a shared machine."""
     def once():
         fn()
         if device is not None and device.type == "cuda":  # launches are asynchronous
@@ -46,7 +49,7 @@ def median_seconds(fn: Callable[[], Any], repeats: int, warmup: int = 2, device:
         start = time.perf_counter()
         once()
         times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return reduce(times)
 
 
 def peak_rss_mib() -> float:
@@ -183,11 +186,11 @@ def _bench_inference(spec, model, one, many, masks, autocast, repeats, device, f
         return chain(torch.sigmoid(logits.float()).cpu().numpy(), threshold)
 
     with torch.inference_mode(), autocast, peak_memory(device) as peak:
-        enc1 = median_seconds(lambda: run_encoder(one), repeats, device=device)
-        mod1 = median_seconds(lambda: run_model(one), repeats, device=device)
-        full1 = median_seconds(lambda: full(one), repeats, device=device)
-        encb = median_seconds(lambda: run_encoder(many), max(2, repeats // 2), warmup=1, device=device)
-        modb = median_seconds(lambda: run_model(many), max(2, repeats // 2), warmup=1, device=device)
+        enc1 = wall_seconds(lambda: run_encoder(one), repeats, device=device)
+        mod1 = wall_seconds(lambda: run_model(one), repeats, device=device)
+        full1 = wall_seconds(lambda: full(one), repeats, device=device)
+        encb = wall_seconds(lambda: run_encoder(many), max(2, repeats // 2), warmup=1, device=device)
+        modb = wall_seconds(lambda: run_model(many), max(2, repeats // 2), warmup=1, device=device)
     batch = len(many)
     out.update({
         "encoder_s": enc1, "model_s": mod1, "model_postproc_s": full1,
@@ -220,8 +223,8 @@ def _bench_training(spec, model, images, masks, autocast, repeats, device) -> di
         feats.float().mean().backward()
 
     with peak_memory(device) as peak:
-        enc = median_seconds(encoder_step, repeats, warmup=1, device=device)
-        full = median_seconds(step, repeats, warmup=1, device=device)
+        enc = wall_seconds(encoder_step, repeats, warmup=1, device=device)
+        full = wall_seconds(step, repeats, warmup=1, device=device)
     return {"train_step_s": full, "encoder_fwd_bwd_s": enc, "train_step_over_encoder": full / enc,
             "train_samples_s": images.shape[0] / full, "peak_memory_training_mib": peak["mib"]}
 

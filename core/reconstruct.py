@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
@@ -22,6 +21,7 @@ from typing import Callable, Iterable, Iterator, Mapping, Optional, Sequence, Un
 import numpy as np
 import torch
 
+from .bench import wall_seconds
 from .data import layout
 from .engine.checkpoint import load_model, read_checkpoint
 from .errors import DataError, ShapeError
@@ -245,15 +245,7 @@ def samples_in(root: Union[str, Path]) -> list[tuple[str, dict[str, Path]]]:
 # The benchmark ---------------------------------------------------------------------------------
 
 def _timed(fn: Callable[[], object], repeats: int) -> float:
-    """The best wall time of ``fn`` in seconds, after one warm-up call: on a shared machine the
-    minimum is the figure least disturbed by other processes."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
+    return wall_seconds(fn, repeats, warmup=1, reduce=min)
 
 
 def _synthetic_sample(pipe: ReconstructionPipeline, folder: Path) -> dict[str, Path]:
