@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 import numpy as np
+import torch
+import torch.nn.functional as F
 
 VIEW_NAMES: tuple[str, ...] = ("front", "left", "right", "back", "top")
 
@@ -186,3 +188,26 @@ def sampling_grid(view: str, resolution: int) -> np.ndarray:
     """
     u, v, _ = world_to_image(voxel_centres(resolution), view)
     return np.stack([u, v], axis=-1)
+
+
+def lift(maps: torch.Tensor, view: str, resolution: int, mode: str = "bilinear") -> torch.Tensor:
+    """Extrude maps ``[..., C, h, w]`` seen from ``view`` into grids ``[..., C, R, R, R]``.
+
+    Each voxel takes the map's value where its centre projects: the points of
+    :func:`sampling_grid`, sampled as ``grid_sample`` samples them (``align_corners=False``, border
+    padding). For the table's orthographic cameras those points are the pixel centres of an
+    ``R x R`` image, so this resamples the map to ``R x R`` and broadcasts it along depth: the
+    result is a strided view, with no ``R^3`` copy, and its gradient a sum along depth. A
+    perspective camera would sample its own points here, and the lifting fuser would not change.
+    """
+    if mode not in ("bilinear", "nearest"):
+        raise ValueError(f"lift samples 'bilinear' or 'nearest', got {mode!r}")
+    r = resolution
+    if maps.shape[-2:] != (r, r):
+        lead = maps.shape[:-2]
+        flat = maps.reshape(-1, 1, *maps.shape[-2:])
+        # nearest-exact picks the pixel whose centre is nearest, as grid_sample's nearest does.
+        resampled = F.interpolate(flat, size=(r, r), mode="bilinear" if mode == "bilinear" else "nearest-exact",
+                                  align_corners=False if mode == "bilinear" else None)
+        maps = resampled.reshape(*lead, r, r)
+    return camera_to_grid(maps[..., None].expand(*maps.shape, r), view)

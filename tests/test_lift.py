@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from recon.core import BuildContext, FeatureSpec, PipelineError, build_model, build_stage, load_pipeline
-from recon.core.geometry import VIEW_NAMES, extrude, visual_hull
+from recon.core.geometry import VIEW_NAMES, extrude, lift, sampling_grid, visual_hull
 
 RNG = np.random.default_rng(0)
 
@@ -59,6 +59,17 @@ def test_a_map_finer_than_the_grid_is_sampled_at_the_voxel_centres():
     lifted = lift_fuser(size=size, resolution=r).lift(maps, ("front",))[0, 0, 0].numpy()
     x_centres = (np.arange(r) + 0.5) / r - 0.5
     np.testing.assert_allclose(lifted, np.broadcast_to(2 * x_centres[:, None, None], (r, r, r)), atol=1e-6)
+
+
+@pytest.mark.parametrize("view", VIEW_NAMES)
+@pytest.mark.parametrize("size, r, mode", [(16, 16, "bilinear"), (24, 8, "bilinear"), (6, 16, "bilinear"), (4, 16, "nearest")])
+def test_lift_samples_the_points_of_sampling_grid(view, size, r, mode):
+    # The broadcast is the geometry's shortcut; grid_sample at the voxel centres' projections is
+    # its definition, for any camera.
+    maps = torch.randn(2, 3, size, size)
+    points = torch.from_numpy(sampling_grid(view, r)).float().reshape(1, r, r * r, 2).expand(2, -1, -1, -1)
+    expected = torch.nn.functional.grid_sample(maps, points, mode=mode, padding_mode="border", align_corners=False)
+    torch.testing.assert_close(lift(maps, view, r, mode), expected.reshape(2, 3, r, r, r), atol=1e-5, rtol=1e-5)
 
 
 def test_a_map_coarser_than_the_grid_is_upsampled():

@@ -1,9 +1,9 @@
 """Camera-aware lifting: each view's feature map is extruded along its viewing axis into a voxel
 grid, and the views are fused per voxel.
 
-Each voxel samples each view's map where its centre projects (``grid_sample`` at the points of
-``recon.core.geometry.sampling_grid``), so the map and the grid may have any sizes, and the only
-geometry is the geometry module's: a perspective camera changes nothing here.
+Each voxel samples each view's map where its centre projects (``recon.core.geometry.lift``), so
+the map and the grid may have any sizes, and the only geometry is the geometry module's: a
+perspective camera changes nothing here.
 """
 
 from __future__ import annotations
@@ -11,14 +11,16 @@ from __future__ import annotations
 from typing import Literal, Optional
 
 import torch
-import torch.nn.functional as F
 from pydantic import Field
+from torch import nn
 
 from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, PipelineError, ShapeError, hookimpl
-from recon.core.geometry import VIEW_NAMES, sampling_grid
+from recon.core.geometry import VIEW_NAMES, lift
 
 Statistic = Literal["mean", "max", "min", "attention"]
-_REDUCE = {"mean": torch.mean, "max": torch.amax, "min": torch.amin}
+# min and max by value and index: their backward is one scatter, where amin/amax's compares every
+# view with the result (measured 2x slower for a whole min/max/mean fusion step).
+_REDUCE = {"mean": lambda v: v.mean(dim=1), "max": lambda v: v.max(dim=1).values, "min": lambda v: v.min(dim=1).values}
 
 
 class LiftParams(Params):
@@ -57,39 +59,31 @@ class LiftFuser(Fuser):
         self.sampling = params.sampling
         c = ctx.input.channels
         r = self.resolution
-        # One sampling grid per known view, [V_all, R, R*R, 2]: grid_sample takes 2D output grids,
-        # so the voxels [x, y, z] are laid out as rows x and columns (y, z). Not saved with the weights.
-        grids = [torch.from_numpy(sampling_grid(v, r)).float().reshape(r, r * r, 2) for v in VIEW_NAMES]
-        self.register_buffer("grids", torch.stack(grids), persistent=False)
-        self.score = Conv3d(c, 1, 1) if "attention" in self.fusion else None
+        # A voxel's attention score is a linear function of its lifted features, so it is the
+        # lifted score of the map: scored in 2D, at h*w rather than R^3 points per view.
+        self.score = nn.Conv2d(c, 1, 1) if "attention" in self.fusion else None
         stacked = c * len(self.fusion)
         self.project = Conv3d(stacked, params.channels, 1) if params.channels else None
         self.out_spec = FeatureSpec("volume", params.channels or stacked, (r,))
 
     def lift(self, features: torch.Tensor, views: tuple[str, ...]) -> torch.Tensor:
         """Per-view maps ``[B, V, C, h, w]`` to per-view volumes ``[B, V, C, R', R', R']``."""
-        b, v, c, h, w = features.shape
-        r = self.resolution
         unknown = _without_camera(views)
         if unknown:
             raise ShapeError(f"fuser 'lift': {_no_camera_message(unknown)}")
-        grids = self.grids[[VIEW_NAMES.index(name) for name in views]]
-        # The views become grid_sample's batch (each its own grid), the samples its channels.
-        maps = features.transpose(0, 1).reshape(v, b * c, h, w)
-        sampled = F.grid_sample(maps, grids.to(maps.dtype), mode=self.sampling, padding_mode="border", align_corners=False)
-        return sampled.reshape(v, b, c, r, r, r).transpose(0, 1)
+        return torch.stack([lift(features[:, i], name, self.resolution, self.sampling) for i, name in enumerate(views)], dim=1)
 
     def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:
         volumes = self.lift(features, views)
         stats, weights = [], None
         for statistic in self.fusion:
             if statistic == "attention":
-                scores = self.score(volumes.flatten(0, 1)).unflatten(0, volumes.shape[:2])  # [B, V, 1, R', R', R']
-                weights = scores.softmax(dim=1)
+                scores = self.lift(self.score(features.flatten(0, 1)).unflatten(0, features.shape[:2]), views)
+                weights = scores.softmax(dim=1)  # [B, V, 1, R', R', R']
                 stats.append((volumes * weights).sum(dim=1))
                 weights = weights.squeeze(2)
             else:
-                stats.append(_REDUCE[statistic](volumes, dim=1))
+                stats.append(_REDUCE[statistic](volumes))
         fused = torch.cat(stats, dim=1) if len(stats) > 1 else stats[0]
         if self.project is not None:
             fused = self.project(fused)
