@@ -13,7 +13,6 @@ size, two workers) set beside the training step's. Peak memory is per phase: the
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import resource
 import statistics
@@ -28,6 +27,7 @@ import torch
 from .config.loader import load_pipeline
 from .engine.device import fast_layout, pick_device
 from .model.builder import build_loss, build_model, build_postproc
+from .model.inference import optimise_for_inference
 
 # Samples in the generated dataset that the loader is timed on: a few batches after warm-up.
 DATA_SAMPLES = 48
@@ -82,28 +82,6 @@ def peak_memory(device: torch.device) -> Iterator[dict[str, float]]:
     out["mib"] = torch.cuda.max_memory_allocated(device) / 2**20 if device.type == "cuda" else peak_rss_mib()
 
 
-def fold_batchnorm(module: torch.nn.Module) -> int:
-    """Fold each eval-mode BatchNorm into the convolution registered just before it; the count.
-
-    Registration order is data-flow order in Sequential containers and in torchvision/timm blocks
-    (conv1, bn1, ...); elsewhere it need not be, so :func:`bench` checks the folded model's output.
-    """
-    from torch.nn.utils.fusion import fuse_conv_bn_eval
-
-    convs = (torch.nn.Conv1d, torch.nn.Conv2d, torch.nn.Conv3d)
-    norms = (torch.nn.BatchNorm1d, torch.nn.BatchNorm2d, torch.nn.BatchNorm3d)
-    folded = 0
-    for parent in list(module.modules()):
-        children = list(parent.named_children())
-        for (conv_name, conv), (bn_name, bn) in zip(children, children[1:]):
-            if isinstance(conv, convs) and isinstance(bn, norms) and bn.track_running_stats \
-                    and bn.num_features == conv.out_channels:
-                setattr(parent, conv_name, fuse_conv_bn_eval(conv.eval(), bn.eval()))
-                setattr(parent, bn_name, torch.nn.Identity())
-                folded += 1
-    return folded
-
-
 def _scramble_batchnorm(module: torch.nn.Module) -> None:
     g = torch.Generator().manual_seed(0)
     with torch.no_grad():
@@ -123,18 +101,14 @@ def _inputs(spec, batch: int, device: torch.device):
 
 
 def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int = 8,
-          channels_last: bool = False, bfloat16: bool = False, float16: bool = False, train: bool = True,
-          device: str = "cpu", fold_bn: bool = False, compile: bool = False, data: bool = True) -> dict[str, Any]:
+          bfloat16: bool = False, float16: bool = False, train: bool = True,
+          device: str = "cpu", optimise: bool = True, compile: bool = False, data: bool = True) -> dict[str, Any]:
     spec = load_pipeline(pipeline, list(overrides))
     for stage in (spec.model.encoder, spec.model.fuser, spec.model.decoder):
         if "weights" in stage.params:  # random initialisation: the convention for every `weights`
             stage.params["weights"] = "none"
     dev = pick_device(device)
     model = build_model(spec).to(dev)
-    if channels_last:  # the 2D convolutions only: channels_last is a 4D layout, and Conv3d weights are 5D
-        for module in model.modules():
-            if isinstance(module, torch.nn.Conv2d):
-                module.to(memory_format=torch.channels_last)
     dtype = torch.bfloat16 if bfloat16 else torch.float16 if float16 else None
     autocast = torch.autocast(dev.type, dtype=dtype) if dtype is not None else nullcontext()
     one, many, masks = _inputs(spec, batch, dev)
@@ -142,7 +116,7 @@ def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int
                            "image_size": spec.data.image_size, "resolution": spec.data.resolution, "batch": batch,
                            "threads": torch.get_num_threads(), "autocast": str(dtype).replace("torch.", "") if dtype else None,
                            "parameters": sum(p.numel() for p in model.parameters())}
-    out.update(_bench_inference(spec, model, one, many, masks, autocast, repeats, dev, fold_bn, compile))
+    out.update(_bench_inference(spec, model, one, many, masks, autocast, repeats, dev, optimise, compile))
     trainable = [p for p in model.parameters() if p.requires_grad]
     if train and trainable:
         out.update(_bench_training(spec, model, many, masks, autocast, max(2, repeats // 2), dev))
@@ -151,20 +125,17 @@ def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int
     return out
 
 
-def _bench_inference(spec, model, one, many, masks, autocast, repeats, device, fold_bn, compile) -> dict[str, Any]:
+def _bench_inference(spec, model, one, many, masks, autocast, repeats, device, optimise, compile) -> dict[str, Any]:
     views = tuple(spec.data.views)
     chain = build_postproc(spec)
     threshold = spec.eval.threshold if isinstance(spec.eval.threshold, float) else 0.5
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = {"optimised": optimise}
     net = model.eval()
-    if fold_bn or compile:  # a copy: training is timed on the model as the trainer has it
-        net = copy.deepcopy(model).eval()
-    with torch.inference_mode():
-        if fold_bn:
-            _scramble_batchnorm(net)  # fresh statistics are nearly an identity, which would hide a wrong fold
-            reference = net(many, views, masks=masks).logits
-            out["folded_batchnorms"] = fold_batchnorm(net)
-            out["fold_bn_max_abs_diff"] = float((net(many, views, masks=masks).logits - reference).abs().max())
+    if optimise:  # as `recon reconstruct` runs it; a copy, so training is timed on the model as the trainer has it
+        _scramble_batchnorm(model)  # fresh statistics are nearly an identity, which would hide a wrong fold
+        done = optimise_for_inference(model, many, views, masks=masks)
+        net = done.model
+        out.update({"folded_batchnorms": done.folded, "fold_bn_max_abs_diff": done.max_abs_diff, "fold_undone": done.undone})
     if compile:
         start = time.perf_counter()
         compiled = torch.compile(net)
@@ -179,7 +150,7 @@ def _bench_inference(spec, model, one, many, masks, autocast, repeats, device, f
         return net(x, views, masks=masks[: len(x)])
 
     def run_encoder(x):
-        return model.encoder(x, masks=masks[: len(x)]) if model.encoder.uses_masks else model.encoder(x)
+        return net.encoder(x, masks=masks[: len(x)]) if net.encoder.uses_masks else net.encoder(x)
 
     def full(x):
         logits = run_model(x).logits
@@ -261,9 +232,12 @@ def _print_table(result: dict[str, Any]) -> None:
          f"({result['batch_model_over_encoder']:.3f}x the encoder's time)"),
         ("peak memory, inference", f"{result['peak_memory_inference_mib']:.0f} MiB"),
     ]
-    if "folded_batchnorms" in result:
-        rows.append(("batch norms folded (max |change| of logits)",
-                     f"{result['folded_batchnorms']} ({result['fold_bn_max_abs_diff']:.2e})"))
+    if result["optimised"]:
+        folds = "undone: it changed the output" if result["fold_undone"] else f"{result['folded_batchnorms']}"
+        rows.append(("inference as `recon reconstruct` runs it: channels-last, batch norms folded "
+                     "(max |change| of logits)", f"{folds} ({result['fold_bn_max_abs_diff']:.2e})"))
+    else:
+        rows.append(("inference", "eager, the model as trained (--eager)"))
     if "compile_s" in result:
         rows.append(("torch.compile, first call", f"{result['compile_s']:.1f} s"))
     if "compile_error" in result:
@@ -293,9 +267,8 @@ def run_bench(args: argparse.Namespace) -> int:
         # barriers wait for every thread, and a descheduled one stalls them all.
         torch.set_num_threads(args.threads)
     result = bench(args.pipeline, args.overrides, repeats=args.repeats, batch=args.batch,
-                   channels_last=args.channels_last, bfloat16=args.bfloat16, float16=args.float16,
-                   train=not args.no_train, device=args.device, fold_bn=args.fold_bn, compile=args.compile,
-                   data=not args.no_data)
+                   bfloat16=args.bfloat16, float16=args.float16, train=not args.no_train, device=args.device,
+                   optimise=not args.eager, compile=args.compile, data=not args.no_data)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -311,13 +284,14 @@ def register(sub) -> None:
     add_set_arg(p)
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--batch", type=int, default=8)
-    p.add_argument("--channels-last", action="store_true")
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto")
     p.add_argument("--threads", type=int, help="CPU threads (torch.set_num_threads); default: torch's")
     precision = p.add_mutually_exclusive_group()
     precision.add_argument("--bfloat16", action="store_true", help="bfloat16 autocast (the CPU's mixed precision)")
     precision.add_argument("--float16", action="store_true", help="float16 autocast (CUDA's mixed precision)")
-    p.add_argument("--fold-bn", action="store_true", help="fold batch norms into convolutions for inference")
+    p.add_argument("--eager", action="store_true",
+                   help="time inference on the model as trained, without the batch-norm folding and "
+                        "channels-last layout that `recon reconstruct` applies")
     p.add_argument("--compile", action="store_true", help="torch.compile the model for inference")
     p.add_argument("--no-train", action="store_true", help="skip the training-step figures")
     p.add_argument("--no-data", action="store_true", help="skip dataset generation and loader figures")

@@ -27,6 +27,7 @@ from .engine.checkpoint import load_model, read_checkpoint
 from .errors import DataError, ShapeError
 from .geometry import VIEW_NAMES
 from .model.builder import build_postproc
+from .model.inference import optimise_for_inference
 from .data.dataset import normalize
 from .outputs.images import Aspect, ImageSource, LoadedImage, fit_square, read_image
 
@@ -82,18 +83,24 @@ class ReconstructionPipeline:
     """Images of an object's views to a voxel grid, with the checkpoint's own preprocessing and post-processing."""
 
     def __init__(self, spec, model, threshold: float, *, aspect: Aspect = "pad", source: str = "<model>",
-                 threshold_source: str = "given"):
+                 threshold_source: str = "given", optimise: bool = True):
         if model.encoder.uses_masks:
             raise ShapeError(
                 f"the model in {source} has encoder {model.encoder.name!r}, which reads the views' silhouettes; "
                 "reconstruction from images alone needs an encoder that reads images only"
             )
-        self.spec, self.model, self.threshold, self.aspect, self.source = spec, model.eval(), threshold, aspect, source
+        self.spec, self.threshold, self.aspect, self.source = spec, threshold, aspect, source
         self.threshold_source = threshold_source
         self.postproc = build_postproc(spec)
         self.image_size = spec.data.image_size
         self.trained_views = tuple(spec.data.views)
         self.device = next(model.parameters()).device
+        self.model, self.optimised = model.eval(), None
+        if optimise:
+            g = torch.Generator().manual_seed(0)
+            example = torch.randn(1, len(self.trained_views), 3, self.image_size, self.image_size, generator=g)
+            self.optimised = optimise_for_inference(model, example.to(self.device), self.trained_views)
+            self.model = self.optimised.model
 
     @classmethod
     def from_checkpoint(cls, path: Union[str, Path], *, threshold: Optional[float] = None, aspect: Aspect = "pad",
