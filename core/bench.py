@@ -25,7 +25,7 @@ from typing import Any, Callable, Iterator
 import torch
 
 from .config.loader import load_pipeline
-from .engine.device import fast_layout, pick_device
+from .engine.device import fast_layout, make_optimizer, pick_device
 from .model.builder import build_loss, build_model, build_postproc
 from .model.inference import optimise_for_inference
 
@@ -176,7 +176,8 @@ def _bench_training(spec, model, images, masks, autocast, repeats, device) -> di
     views = tuple(spec.data.views)
     loss_fn = build_loss(spec).to(device)
     target = (torch.rand(images.shape[0], *(spec.data.resolution,) * 3) > 0.8).float().to(device)
-    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-4)
+    optimizer = make_optimizer([p for p in model.parameters() if p.requires_grad], spec.train.optimizer,
+                               spec.train.lr, spec.train.weight_decay)
     fast_layout(model, device)  # as the trainer lays the model out
     model.train()
 

@@ -35,7 +35,7 @@ from . import distributed
 from .checkpoint import (read_checkpoint, rng_state, save_checkpoint, set_rng_state, stored_pipeline,
                          update_checkpoint, without_pretrained)
 from .datasets import open_split
-from .device import fast_layout, free_cached_memory, grad_scaler, pick_device
+from .device import fast_layout, free_cached_memory, grad_scaler, make_optimizer, pick_device
 from .loop import forward, make_loader, predict, to_device
 from .progress import TrainingDisplay
 from .run_folder import RunFolder
@@ -132,8 +132,7 @@ class Trainer:
         trainable = [p for p in self.model.parameters() if p.requires_grad]
         self.optimizer = self.scheduler = None  # stays so for a pipeline with nothing to learn (a visual hull)
         if trainable:
-            opt = torch.optim.AdamW if t.optimizer == "adamw" else torch.optim.Adam
-            self.optimizer = opt(trainable, lr=t.lr, weight_decay=t.weight_decay)
+            self.optimizer = make_optimizer(trainable, t.optimizer, t.lr, t.weight_decay)
             if t.scheduler == "cosine":
                 self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(self.optimizer, T_max=t.epochs)
             else:
