@@ -23,6 +23,12 @@ run() {  # run NAME PIPELINE [--set ...]
   local name=$1 pipeline=$2
   shift 2
   if [ -f "$OUT/$name/report.json" ]; then echo "== $name: done already"; return; fi
+  # An interrupted run goes on from its last checkpoint (same weights as an uninterrupted one).
+  if [ -f "$OUT/$name/checkpoints/last.pt" ]; then
+    echo "== $name: resuming"
+    recon run --resume "$OUT/$name" --quiet
+    return
+  fi
   rm -rf "${OUT:?}/$name"
   echo "== $name"
   recon run --pipeline "$pipeline" --data "$DATA" --out "$OUT/$name" --quiet "${budget[@]}" "$@"
