@@ -34,16 +34,19 @@ def test_threshold_variants(probs):
         np.testing.assert_array_equal(o, g >= threshold_otsu(g))
 
 
+@pytest.mark.parametrize("connectivity", [1, 2, 3])
+@pytest.mark.parametrize("iterations", [1, 2])
 @pytest.mark.parametrize("name, ref", [
-    ("closing", lambda g, s: ndimage.binary_closing(g, s, iterations=2)),
-    ("dilation", lambda g, s: ndimage.binary_dilation(g, s, iterations=2)),
+    ("closing", ndimage.binary_closing),
+    ("dilation", ndimage.binary_dilation),
 ])
-def test_morphology_matches_scipy(probs, name, ref):
+def test_morphology_matches_scipy(probs, name, ref, iterations, connectivity):
+    # Random voxels reach every face of the grid, where the border rule shows.
     occ = probs > 0.7
-    out = step(name, iterations=2, connectivity=2)(occ, 0.5)
-    s = ndimage.generate_binary_structure(3, 2)
+    out = step(name, iterations=iterations, connectivity=connectivity)(occ, 0.5)
+    s = ndimage.generate_binary_structure(3, connectivity)
     for g, o in zip(occ, out):
-        np.testing.assert_array_equal(o, ref(g, s))
+        np.testing.assert_array_equal(o, ref(g, s, iterations=iterations))
 
 
 def test_fill_holes_and_largest_component():
