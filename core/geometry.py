@@ -184,7 +184,8 @@ def sampling_grid(view: str, resolution: int) -> np.ndarray:
     The last axis is ``(u, v)`` (column, row) as ``torch.nn.functional.grid_sample`` reads it
     with ``align_corners=False``, so a map of any size is sampled in the right place; at a map of
     ``R x R`` pixels and a power-of-two ``R`` the points are exactly the pixel centres. A
-    perspective camera changes only this function: its ``(u, v)`` then varies along depth.
+    perspective camera changes this function (its ``(u, v)`` then varies along depth) and
+    :func:`lift`, which would then sample these points rather than broadcast a resampled map.
     """
     u, v, _ = world_to_image(voxel_centres(resolution), view)
     return np.stack([u, v], axis=-1)
