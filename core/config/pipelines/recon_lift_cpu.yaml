@@ -17,7 +17,9 @@ model:
     params: {resolution: 32, fusion: [min, max, mean], channels: null}
   decoder:
     type: unet3d
-    params: {resolution: 64, channels: [8, 16, 32], upsample: shuffle}
+    # A fourth level (4^3, 64 channels) costs almost nothing at that size and gives the U-Net a
+    # view of the whole object: val IoU after epoch 4 rose from 0.66 to 0.70 (same data and budget).
+    params: {resolution: 64, channels: [8, 16, 32, 64], upsample: shuffle}
 train:
   epochs: 12
   batch_size: 8
