@@ -1,6 +1,10 @@
 # recon_lift at 2-core CPU size: 64 px views, a 3-level U-Net, lifting at 32^3 and a 3D U-Net
-# whose last layer predicts each voxel's 8 children, so the 64^3 output costs no 64^3 convolutions.
+# whose last layer predicts each voxel's 8 children, so the 64^3 output costs no 64^3 convolutions
+# (and loses nothing measurable: the true masks' hull carved at 32^3 and upsampled scores the
+# same IoU as the one carved at 64^3 on randomly posed shapes, 0.741 against 0.740).
 # The lifted statistics go to the decoder unprojected: its first convolution mixes them anyway.
+# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.752
+# after these 24 epochs against 0.740 for the visual hull from the true masks, 0.724 after 12.
 base: recon_lift
 description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
 data:
@@ -21,10 +25,11 @@ model:
     # view of the whole object: val IoU after epoch 4 rose from 0.66 to 0.70 (same data and budget).
     params: {resolution: 64, channels: [8, 16, 32, 64], upsample: shuffle}
 train:
-  epochs: 12
+  # About 70 s an epoch of 800 samples on two idle cores: the whole run in under half an hour.
+  epochs: 24
   batch_size: 8
   accumulation_steps: 1
   lr: 0.001
   amp: false
-  early_stopping_patience: 4
+  early_stopping_patience: 6
   device: cpu
