@@ -7,6 +7,7 @@ import pytest
 import yaml
 
 from recon.core import load_pipeline
+from recon.core.registry import get_registry
 from recon.core.cli import main
 from recon.core.config.jsonschema import pipeline_json_schema
 from recon.core.errors import PipelineError
@@ -153,3 +154,9 @@ def test_json_schema_covers_plugin_parameters(capsys):
     branch = next(b for b in fuser["allOf"] if b["if"]["properties"]["type"]["const"] == "attention")
     assert set(branch["then"]["properties"]["params"]["properties"]) == {"hidden", "dropout"}
     assert schema == pipeline_json_schema()
+
+
+@pytest.mark.parametrize("name", sorted(get_registry().pipelines))
+def test_every_shipped_pipeline_validates(name):
+    spec = load_pipeline(name)
+    assert spec.name == name and spec.model.encoder.type and spec.model.decoder.type
