@@ -162,3 +162,14 @@ def test_lift_pipelines_train_a_step_at_tiny_size(name):
     assert all(p.grad is not None for p in model.parameters() if p.requires_grad)
     # Trained on five views, it serves two in another order.
     assert model(images[:, [4, 0]], ("top", "front")).logits.shape == (2, 32, 32, 32)
+
+
+def test_learned_hull_trains_a_step_from_masks():
+    spec = load_pipeline("learned_hull_cpu", ["data.image_size=32", "data.resolution=32", "model.encoder.params.size=16",
+                                              "model.fuser.params.resolution=16", "model.decoder.params.resolution=32"])
+    model = build_model(spec)
+    masks = torch.from_numpy(np.stack([np.stack(list(random_masks(VIEW_NAMES, 32).values())) for _ in range(2)])).float()
+    logits = model(torch.randn(2, 5, 3, 32, 32), masks=masks).logits
+    assert logits.shape == (2, 32, 32, 32)
+    logits.mean().backward()
+    assert all(p.grad is not None for p in model.parameters() if p.requires_grad)
