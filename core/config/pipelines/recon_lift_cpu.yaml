@@ -25,7 +25,8 @@ model:
     # view of the whole object: val IoU after epoch 4 rose from 0.66 to 0.70 (same data and budget).
     params: {resolution: 64, channels: [8, 16, 32, 64], upsample: shuffle}
 train:
-  # About 70 s an epoch of 800 samples on two idle cores: the whole run in under half an hour.
+  # Measured: 24 epochs of 800 samples in 48 min on one thread, with another training on the
+  # machine's second core (about 105 s an epoch).
   epochs: 24
   batch_size: 8
   accumulation_steps: 1
