@@ -95,12 +95,11 @@ class ReconstructionPipeline:
         self.image_size = spec.data.image_size
         self.trained_views = tuple(spec.data.views)
         self.device = next(model.parameters()).device
-        self.model, self.optimised = model.eval(), None
+        self.model = model.eval()
         if optimise:
             g = torch.Generator().manual_seed(0)
             example = torch.randn(1, len(self.trained_views), 3, self.image_size, self.image_size, generator=g)
-            self.optimised = optimise_for_inference(model, example.to(self.device), self.trained_views)
-            self.model = self.optimised.model
+            self.model = optimise_for_inference(model, example.to(self.device), self.trained_views).model
 
     @classmethod
     def from_checkpoint(cls, path: Union[str, Path], *, threshold: Optional[float] = None, aspect: Aspect = "pad",

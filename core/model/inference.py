@@ -62,16 +62,17 @@ def optimise_for_inference(model: nn.Module, images: torch.Tensor, views: Sequen
     """An eval-mode copy of a Reconstructor with batch norms folded and channels-last weights.
 
     ``images`` (``[B, V, 3, H, W]``, with ``masks`` for an encoder that reads silhouettes) is the
-    example the copy is checked on; the original model is left as it was.
+    example the copy is checked on; the original keeps its weights (it is put in eval mode).
     """
     views = tuple(views)
     original = model.eval()
     fast = channels_last(copy.deepcopy(original))
+    folded = fold_batchnorm(fast)
+    if not folded:  # a layout change alone cannot change the output: no example forwards at start-up
+        return Optimised(fast, 0, 0.0, False)
     with torch.inference_mode():
         reference = original(images, views, masks=masks).logits.float()
-        folded = fold_batchnorm(fast)
-        diff = float((fast(images, views, masks=masks).logits.float() - reference).abs().max()) if folded else 0.0
-    scale = 1.0 + float(reference.abs().max())
-    if diff > TOLERANCE * scale:
+        diff = float((fast(images, views, masks=masks).logits.float() - reference).abs().max())
+    if diff > TOLERANCE * (1.0 + float(reference.abs().max())):
         return Optimised(channels_last(copy.deepcopy(original)), 0, diff, True)
     return Optimised(fast, folded, diff, False)
