@@ -25,6 +25,7 @@ from typing import Any, Callable, Iterator
 import torch
 
 from .config.loader import load_pipeline
+from .errors import PipelineError
 from .engine.device import fast_layout, make_optimizer, pick_device
 from .model.builder import build_loss, build_model, build_postproc
 from .model.inference import optimise_for_inference
@@ -100,13 +101,18 @@ def _inputs(spec, batch: int, device: torch.device):
     return one.to(device), many.to(device), masks.to(device)
 
 
-def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int = 8,
-          bfloat16: bool = False, float16: bool = False, train: bool = True,
-          device: str = "cpu", optimise: bool = True, compile: bool = False, data: bool = True) -> dict[str, Any]:
-    spec = load_pipeline(pipeline, list(overrides))
+def _random_init(spec):
     for stage in (spec.model.encoder, spec.model.fuser, spec.model.decoder):
         if "weights" in stage.params:  # random initialisation: the convention for every `weights`
             stage.params["weights"] = "none"
+    return spec
+
+
+def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int = 8,
+          bfloat16: bool = False, float16: bool = False, train: bool = True,
+          device: str = "cpu", optimise: bool = True, compile: bool = False, data: bool = True,
+          against: str | None = None) -> dict[str, Any]:
+    spec = _random_init(load_pipeline(pipeline, list(overrides)))
     dev = pick_device(device)
     model = build_model(spec).to(dev)
     dtype = torch.bfloat16 if bfloat16 else torch.float16 if float16 else None
@@ -116,7 +122,11 @@ def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int
                            "image_size": spec.data.image_size, "resolution": spec.data.resolution, "batch": batch,
                            "threads": torch.get_num_threads(), "autocast": str(dtype).replace("torch.", "") if dtype else None,
                            "parameters": sum(p.numel() for p in model.parameters())}
-    out.update(_bench_inference(spec, model, one, many, masks, autocast, repeats, dev, optimise, compile))
+    net, folds = _for_inference(model, many, tuple(spec.data.views), masks, optimise)
+    out.update({"optimised": optimise, **folds})
+    out.update(_bench_inference(spec, net, one, many, masks, autocast, repeats, dev, compile))
+    if against:
+        out.update(_bench_against(spec, net, against, one, many, masks, autocast, repeats, dev, optimise))
     trainable = [p for p in model.parameters() if p.requires_grad]
     if train and trainable:
         out.update(_bench_training(spec, model, many, masks, autocast, max(2, repeats // 2), dev))
@@ -125,17 +135,11 @@ def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int
     return out
 
 
-def _bench_inference(spec, model, one, many, masks, autocast, repeats, device, optimise, compile) -> dict[str, Any]:
+def _bench_inference(spec, net, one, many, masks, autocast, repeats, device, compile) -> dict[str, Any]:
     views = tuple(spec.data.views)
     chain = build_postproc(spec)
     threshold = spec.eval.threshold if isinstance(spec.eval.threshold, float) else 0.5
-    out: dict[str, Any] = {"optimised": optimise}
-    net = model.eval()
-    if optimise:  # as `recon reconstruct` runs it; a copy, so training is timed on the model as the trainer has it
-        _scramble_batchnorm(model)  # fresh statistics are nearly an identity, which would hide a wrong fold
-        done = optimise_for_inference(model, many, views, masks=masks)
-        net = done.model
-        out.update({"folded_batchnorms": done.folded, "fold_bn_max_abs_diff": done.max_abs_diff, "fold_undone": done.undone})
+    out: dict[str, Any] = {}
     if compile:
         start = time.perf_counter()
         compiled = torch.compile(net)
@@ -170,6 +174,35 @@ def _bench_inference(spec, model, one, many, masks, autocast, repeats, device, o
         "batch_model_over_encoder": modb / encb, "peak_memory_inference_mib": peak["mib"],
     })
     return out
+
+
+def _for_inference(model, images, views, masks, optimise: bool) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """The model as `recon reconstruct` runs it (``optimise``) or as trained, and what folding did."""
+    model.eval()
+    if not optimise:
+        return model, {}
+    # A copy, so training is timed on the model as the trainer has it. Fresh statistics are
+    # nearly an identity, which would hide a wrong fold: they are scrambled first.
+    _scramble_batchnorm(model)
+    done = optimise_for_inference(model, images, views, masks=masks)
+    return done.model, {"folded_batchnorms": done.folded, "fold_bn_max_abs_diff": done.max_abs_diff,
+                        "fold_undone": done.undone}
+
+
+def _bench_against(spec, net, other: str, one, many, masks, autocast, repeats, device, optimise) -> dict[str, Any]:
+    """Another pipeline's model on the same images, timed beside this one's, each prepared alike."""
+    views = tuple(spec.data.views)
+    other_spec = _random_init(load_pipeline(other, [f"data.image_size={spec.data.image_size}"]))
+    if tuple(other_spec.data.views) != views:
+        raise PipelineError(f"bench --against {other}: it takes the views {', '.join(other_spec.data.views)}, "
+                            f"{spec.name} takes {', '.join(views)}; the two must read the same images")
+    rival, _ = _for_inference(build_model(other_spec).to(device), many, views, masks, optimise)
+    with torch.inference_mode(), autocast:
+        mine = wall_seconds(lambda: net(one, views, masks=masks[:1]), repeats, device=device)
+        theirs = wall_seconds(lambda: rival(one, views, masks=masks[:1]), repeats, device=device)
+    return {"against": other_spec.name, "against_resolution": other_spec.data.resolution,
+            "against_parameters": sum(p.numel() for p in rival.parameters()),
+            "against_s": theirs, "against_model_s": mine, "against_over_model": theirs / mine}
 
 
 def _bench_training(spec, model, images, masks, autocast, repeats, device) -> dict[str, Any]:
@@ -239,6 +272,10 @@ def _print_table(result: dict[str, Any]) -> None:
                      "(max |change| of logits)", f"{folds} ({result['fold_bn_max_abs_diff']:.2e})"))
     else:
         rows.append(("inference", "eager, the model as trained (--eager)"))
+    if "against_s" in result:
+        rows.append((f"{result['against']} on the same sample ({result['against_resolution']}^3) / this model",
+                     f"{result['against_over_model']:.2f}x ({result['against_s'] * 1e3:.1f} ms / "
+                     f"{result['against_model_s'] * 1e3:.1f} ms)"))
     if "compile_s" in result:
         rows.append(("torch.compile, first call", f"{result['compile_s']:.1f} s"))
     if "compile_error" in result:
@@ -269,7 +306,7 @@ def run_bench(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     result = bench(args.pipeline, args.overrides, repeats=args.repeats, batch=args.batch,
                    bfloat16=args.bfloat16, float16=args.float16, train=not args.no_train, device=args.device,
-                   optimise=not args.eager, compile=args.compile, data=not args.no_data)
+                   optimise=not args.eager, compile=args.compile, data=not args.no_data, against=args.against)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -294,6 +331,8 @@ def register(sub) -> None:
                    help="time inference on the model as trained, without the batch-norm folding and "
                         "channels-last layout that `recon reconstruct` applies")
     p.add_argument("--compile", action="store_true", help="torch.compile the model for inference")
+    p.add_argument("--against", metavar="PIPELINE",
+                   help="also time another pipeline's model on the same sample (e.g. pix2vox_a), prepared alike")
     p.add_argument("--no-train", action="store_true", help="skip the training-step figures")
     p.add_argument("--no-data", action="store_true", help="skip dataset generation and loader figures")
     p.add_argument("--json", action="store_true")

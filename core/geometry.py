@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import Iterable, Sequence
+from typing import Iterable, Optional, Sequence
 
 import numpy as np
 import torch
@@ -201,14 +201,66 @@ def lift(maps: torch.Tensor, view: str, resolution: int, mode: str = "bilinear")
     result is a strided view, with no ``R^3`` copy, and its gradient a sum along depth. A
     perspective camera would sample its own points here, and the lifting fuser would not change.
     """
+    maps = resample_maps(maps, resolution, mode)
+    return camera_to_grid(maps[..., None].expand(*maps.shape, resolution), view)
+
+
+def resample_maps(maps: torch.Tensor, resolution: int, mode: str = "bilinear") -> torch.Tensor:
+    """Maps ``[..., h, w]`` at the pixel centres of an ``R x R`` image (as :func:`lift` samples)."""
     if mode not in ("bilinear", "nearest"):
         raise ValueError(f"lift samples 'bilinear' or 'nearest', got {mode!r}")
     r = resolution
-    if maps.shape[-2:] != (r, r):
-        lead = maps.shape[:-2]
-        flat = maps.reshape(-1, 1, *maps.shape[-2:])
-        # nearest-exact picks the pixel whose centre is nearest, as grid_sample's nearest does.
-        resampled = F.interpolate(flat, size=(r, r), mode="bilinear" if mode == "bilinear" else "nearest-exact",
-                                  align_corners=False if mode == "bilinear" else None)
-        maps = resampled.reshape(*lead, r, r)
-    return camera_to_grid(maps[..., None].expand(*maps.shape, r), view)
+    if maps.shape[-2:] == (r, r):
+        return maps
+    lead = maps.shape[:-2]
+    flat = maps.reshape(-1, 1, *maps.shape[-2:])
+    # nearest-exact picks the pixel whose centre is nearest, as grid_sample's nearest does.
+    resampled = F.interpolate(flat, size=(r, r), mode="bilinear" if mode == "bilinear" else "nearest-exact",
+                              align_corners=False if mode == "bilinear" else None)
+    return resampled.reshape(*lead, r, r)
+
+
+def ray_depths(resolution: int, device=None) -> torch.Tensor:
+    """Depth of the voxel centres along any view's ray, ``[R]`` in ``(0, 1)``: 0 at the cube's face
+    nearest the camera, 1 at the far face (camera axes as :func:`grid_to_camera` orders them)."""
+    return (torch.arange(resolution, device=device, dtype=torch.float32) + 0.5) / resolution
+
+
+def ray_intervals(voxels: torch.Tensor, view: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Where each of ``view``'s rays enters and leaves grids ``[..., R, R, R]`` (nonzero = occupied).
+
+    Returns ``(hit, near, far)``, each ``[..., R, R]`` in the view's image layout: whether the ray
+    meets an occupied voxel, and the depths (as :func:`ray_depths` measures them) of the first
+    occupied voxel's near face and of the last one's far face; 0 where the ray hits nothing.
+    The grid between them along each ray is :func:`interval_volume`'s; for a convex object the
+    intersection of its five views' intervals is the object itself.
+    """
+    camera = grid_to_camera(voxels != 0, view)
+    r = camera.shape[-1]
+    hit = camera.any(dim=-1)
+    first = camera.to(torch.uint8).argmax(dim=-1)
+    last = r - 1 - camera.flip(-1).to(torch.uint8).argmax(dim=-1)
+    near = torch.where(hit, first.float() / r, 0.0)
+    far = torch.where(hit, (last + 1).float() / r, 0.0)
+    return hit, near, far
+
+
+def interval_volume(hit: torch.Tensor, near: torch.Tensor, far: torch.Tensor, view: str,
+                    sharpness: Optional[float] = None) -> torch.Tensor:
+    """The grid ``[..., R, R, R]`` occupied along each of ``view``'s rays between ``near`` and ``far``.
+
+    ``hit``, ``near`` and ``far`` are ``[..., R, R]`` maps in the view's image layout, as
+    :func:`ray_intervals` gives them. Without ``sharpness`` the result is the exact indicator
+    (``hit`` and ``near <= depth <= far`` at the voxel centres); with it, a soft one, differentiable
+    in all three: ``hit * sigmoid(s (depth - near)) * sigmoid(s (far - depth))``, with ``s`` the
+    sharpness per voxel (``s = sharpness * R``), ``hit`` then a probability.
+    """
+    r = near.shape[-1]
+    t = ray_depths(r, near.device)
+    n, f = near[..., None], far[..., None]
+    if sharpness is None:
+        inside = hit[..., None].bool() & (t >= n) & (t <= f)
+    else:
+        s = sharpness * r
+        inside = hit[..., None] * torch.sigmoid(s * (t - n)) * torch.sigmoid(s * (f - t))
+    return camera_to_grid(inside, view)

@@ -84,3 +84,20 @@ def test_optimising_keeps_the_logits_and_leaves_the_model_alone():
     with torch.inference_mode():
         torch.testing.assert_close(done.model(images, spec.data.views).logits, model(images, spec.data.views).logits,
                                    rtol=1e-4, atol=1e-4)
+
+
+def test_bench_times_another_pipeline_on_the_same_sample(capsys):
+    sets = [a for s in TINY for a in ("--set", s)]
+    assert main(["bench", "--pipeline", "enhanced_pix2vox_cpu", *sets, "--repeats", "1", "--batch", "2",
+                 "--no-train", "--no-data", "--against", "visual_hull", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["against"] == "visual_hull" and result["against_s"] > 0
+    assert abs(result["against_over_model"] - result["against_s"] / result["against_model_s"]) < 1e-9
+
+
+def test_bench_refuses_a_pipeline_that_reads_other_views(capsys):
+    sets = [a for s in TINY for a in ("--set", s)]
+    assert main(["bench", "--pipeline", "enhanced_pix2vox_cpu", *sets, "--set", "data.views=[front,top]",
+              "--set", "model.fuser.type=mean", "--repeats", "1", "--batch", "2", "--no-train", "--no-data",
+              "--against", "visual_hull"]) == 2
+    assert "the two must read the same images" in capsys.readouterr().err

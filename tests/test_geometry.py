@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from recon.core.geometry import (
-    VIEW_NAMES, ViewError, camera_to_grid, check_views, extrude, grid_to_camera, project_mask,
-    visual_hull, world_to_image, voxel_centres,
+    VIEW_NAMES, ViewError, camera_to_grid, check_views, extrude, grid_to_camera, interval_volume, project_mask,
+    ray_intervals, visual_hull, world_to_image, voxel_centres,
 )
 
 
@@ -75,3 +75,45 @@ def test_check_views_errors():
         check_views(["front", "front"])
     with pytest.raises(ViewError, match="no views"):
         check_views([])
+
+
+def solid_ball(r, centre=(0.0, 0.1, -0.05), radius=0.3):
+    x, y, z = np.moveaxis(voxel_centres(r), -1, 0)
+    return (x - centre[0]) ** 2 + (y - centre[1]) ** 2 + (z - centre[2]) ** 2 < radius ** 2
+
+
+def test_ray_intervals_of_a_convex_object_intersect_to_the_object():
+    ball = solid_ball(16)
+    voxels = torch.from_numpy(ball)[None]
+    carved = torch.ones_like(voxels)
+    for view in VIEW_NAMES:
+        hit, near, far = ray_intervals(voxels, view)
+        np.testing.assert_array_equal(hit[0].numpy(), project_mask(ball, view))
+        interval = interval_volume(hit, near, far, view)
+        assert (interval >= voxels).all()  # each view's interval holds the object
+        carved &= interval
+    np.testing.assert_array_equal(carved[0].numpy(), ball)
+    # The silhouettes alone carve less: the hull of a ball from five axis views is larger.
+    hull = visual_hull({v: project_mask(ball, v) for v in VIEW_NAMES}, 16)
+    assert (ball <= hull).all() and hull.sum() > ball.sum()
+
+
+def test_ray_intervals_measure_depth_from_the_camera():
+    voxels = torch.zeros(1, 8, 8, 8, dtype=torch.bool)
+    voxels[0, 3, 2:5, 4] = True  # y from 2 to 4: the front camera (looking along +y) meets y = 2 first
+    hit, near, far = ray_intervals(voxels, "front")
+    row, col = 7 - 4, 3  # front: column along +x, row along -z
+    assert hit[0, row, col] and hit.sum() == 1
+    assert (float(near[0, row, col]), float(far[0, row, col])) == (2 / 8, 5 / 8)
+    hit, near, far = ray_intervals(voxels, "back")  # looking along -y: meets y = 4 first
+    assert (float(near[0, row, 7 - col]), float(far[0, row, 7 - col])) == (3 / 8, 6 / 8)
+    assert float(near.sum()) == 3 / 8  # rays that hit nothing read 0
+
+
+def test_a_sharp_soft_interval_is_the_exact_one():
+    voxels = torch.from_numpy(solid_ball(16))[None]
+    for view in VIEW_NAMES:
+        hit, near, far = ray_intervals(voxels, view)
+        exact = interval_volume(hit, near, far, view)
+        soft = interval_volume(hit.float(), near, far, view, sharpness=50.0)
+        assert float((soft - exact.float()).abs().max()) < 1e-6

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from recon.core import BuildContext, FeatureSpec, PipelineError, build_model, build_stage, load_pipeline
-from recon.core.geometry import VIEW_NAMES, extrude, lift, sampling_grid, visual_hull
+from recon.core.geometry import VIEW_NAMES, extrude, lift, ray_intervals, sampling_grid, visual_hull, voxel_centres
 
 RNG = np.random.default_rng(0)
 
@@ -173,3 +173,68 @@ def test_learned_hull_trains_a_step_from_masks():
     assert logits.shape == (2, 32, 32, 32)
     logits.mean().backward()
     assert all(p.grad is not None for p in model.parameters() if p.requires_grad)
+
+
+def ball_grid(r):
+    x, y, z = np.moveaxis(voxel_centres(r), -1, 0)
+    return torch.from_numpy((x ** 2 + (y - 0.1) ** 2 + (z + 0.05) ** 2) < 0.3 ** 2)[None].float()
+
+
+def true_ray_maps(voxels, views):
+    """Encoder maps [1, V, 3, R, R] whose channels 0-2 give the target's own hit, entry and exit."""
+    def logit(p):
+        p = p.clamp(1e-6, 1 - 1e-6)
+        return torch.log(p / (1 - p))
+    maps = []
+    for view in views:
+        hit, near, far = ray_intervals(voxels > 0.5, view)
+        maps.append(torch.stack([torch.where(hit, 20.0, -20.0), logit(near), logit(far)], dim=1))
+    return torch.stack(maps, dim=1)
+
+
+def test_intervals_from_the_true_rays_carve_the_object_and_cost_nothing():
+    voxels = ball_grid(16)
+    fuser = lift_fuser(map_channels=3, fusion=["min"], intervals=True, sharpness=50.0)
+    out = fuser(true_ray_maps(voxels, VIEW_NAMES), VIEW_NAMES)
+    assert out.fused.shape == (1, 4, 16, 16, 16)  # three lifted channels and the carved one
+    np.testing.assert_array_equal(out.fused[0, 3].numpy() > 0.5, voxels[0].numpy() > 0.5)
+    losses = fuser.auxiliary_losses(out.aux, voxels)
+    assert set(losses) == {"interval_hit", "interval_depth"}
+    assert float(losses["interval_depth"]) < 1e-5 and float(losses["interval_hit"]) < 1e-6
+    # The target at twice the lifted resolution is pooled to it: the same ball, the same losses.
+    fine = torch.nn.functional.interpolate(voxels[:, None], scale_factor=2)[:, 0]
+    assert float(fuser.auxiliary_losses(out.aux, fine)["interval_depth"]) < 1e-5
+
+
+def test_wrong_intervals_cost_and_teach_the_encoder_maps():
+    voxels = ball_grid(16)
+    maps = true_ray_maps(voxels, VIEW_NAMES)
+    maps[:, :, 1] -= 2.0  # every ray enters too early
+    maps.requires_grad_(True)
+    fuser = lift_fuser(map_channels=3, intervals=True, interval_weight=0.5)
+    losses = fuser.auxiliary_losses(fuser(maps, VIEW_NAMES).aux, voxels)
+    assert float(losses["interval_depth"].detach()) > 0.05
+    losses["interval_depth"].backward()
+    # Entry depths are pushed later (the gradient of the loss is negative) only where rays hit.
+    hit = maps[:, :, 0] > 0
+    assert (maps.grad[:, :, 1][hit] < 0).all() and (maps.grad[:, :, 1][~hit] == 0).all()
+
+
+def test_intervals_need_three_encoder_channels():
+    with pytest.raises(PipelineError, match=r"intervals read the encoder's first 3 channels .* has 2"):
+        lift_fuser(map_channels=2, intervals=True)
+
+
+def test_a_pipeline_with_intervals_adds_their_terms_to_its_losses():
+    spec = load_pipeline("recon_lift_cpu", ["data.image_size=32", "data.resolution=32", "model.fuser.params.resolution=16",
+                                            "model.decoder.params.resolution=32", "model.fuser.params.intervals=true"])
+    model = build_model(spec)
+    out = model(torch.randn(2, 5, 3, 32, 32))
+    losses = model.auxiliary_losses(out, torch.cat([ball_grid(32)] * 2))
+    sum(losses.values()).backward()
+    encoder_grads = [p.grad for p in model.encoder.parameters()]
+    assert all(g is not None and g.abs().sum() > 0 for g in encoder_grads[-2:])
+    # Without intervals there is nothing to add.
+    plain = build_model(load_pipeline("recon_lift_cpu", ["data.image_size=32", "data.resolution=32",
+                                                         "model.fuser.params.resolution=16", "model.decoder.params.resolution=32"]))
+    assert plain.auxiliary_losses(plain(torch.randn(1, 5, 3, 32, 32)), ball_grid(32)) == {}

@@ -10,6 +10,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ..config.schema import TrainSpec
+from ..model.reconstructor import ReconOutput
 from .device import autocast
 
 
@@ -58,13 +59,13 @@ def to_device(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}
 
 
-def forward(model: torch.nn.Module, batch: dict, train: TrainSpec, device: torch.device):
-    """The model's logits for a batch on ``device``, under the run's autocast, as float32."""
+def forward(model: torch.nn.Module, batch: dict, train: TrainSpec, device: torch.device) -> ReconOutput:
+    """The model's output for a batch on ``device``, under the run's autocast, logits as float32."""
     bare = getattr(model, "module", model)  # a DDP wrapper runs the forward; the stages live inside it
     masks = batch.get("masks") if getattr(bare.encoder, "uses_masks", False) else None
     with autocast(train, device):
         out = model(batch["images"], batch["views"], masks=masks)
-    return out.logits.float()
+    return out._replace(logits=out.logits.float())
 
 
 @torch.inference_mode()
@@ -79,7 +80,7 @@ def predict(model: torch.nn.Module, loader: DataLoader, train: TrainSpec, device
         batch = to_device(batch, device)
         if views is not None:
             batch = select_views(batch, views)
-        logits = forward(model, batch, train, device)
+        logits = forward(model, batch, train, device).logits
         yield batch, torch.sigmoid(logits).cpu().numpy(), logits
 
 

@@ -321,8 +321,10 @@ class Trainer:
         t0 = time.perf_counter()
         batch = to_device(next(batches), self.device)
         t1 = time.perf_counter()
-        logits = forward(self.net, batch, self.cfg, self.device)
-        total, terms = self.loss_fn.breakdown(logits, batch["voxels"])
+        out = forward(self.net, batch, self.cfg, self.device)
+        total, terms = self.loss_fn.breakdown(out.logits, batch["voxels"])
+        for name, term in self.model.auxiliary_losses(out, batch["voxels"]).items():
+            total, terms[name] = total + term, term.detach()
         value, terms, samples = self._across_ranks(total, terms, len(batch["ids"]))
         t2 = time.perf_counter()
         if not math.isfinite(value):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple, Optional, Sequence
+from typing import Any, NamedTuple, Optional, Sequence
 
 import torch
 from torch import nn
@@ -15,6 +15,7 @@ from .stages import Decoder, Encoder, Fuser
 class ReconOutput(NamedTuple):
     logits: torch.Tensor  # [B, R, R, R]
     weights: Optional[torch.Tensor]  # the fuser's weights per view, [B, V] (or None)
+    aux: Optional[dict[str, Any]] = None  # the fuser's self-supervised predictions, for training
 
 
 class Reconstructor(nn.Module):
@@ -58,4 +59,8 @@ class Reconstructor(nn.Module):
         else:
             features = self.encoder(images)
         fused = self.fuser(features, views)
-        return ReconOutput(self.decoder(fused.fused), fused.weights)
+        return ReconOutput(self.decoder(fused.fused), fused.weights, fused.aux)
+
+    def auxiliary_losses(self, out: ReconOutput, target: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The fuser's own loss terms for ``out`` against target grids ``[B, R, R, R]`` (none: {})."""
+        return self.fuser.auxiliary_losses(out.aux, target) if out.aux is not None else {}

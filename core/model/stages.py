@@ -69,6 +69,8 @@ class Encoder(Stage, nn.Module):
 class FusionOutput(NamedTuple):
     fused: torch.Tensor
     weights: Optional[torch.Tensor]  # [B, V] (or [B, V, ...]) fusion weights, for inspection
+    # Intermediate predictions the fuser supervises itself (see Fuser.auxiliary_losses), or None.
+    aux: Optional[dict[str, Any]] = None
 
 
 class Fuser(Stage, nn.Module):
@@ -82,6 +84,12 @@ class Fuser(Stage, nn.Module):
 
     def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:  # pragma: no cover
         raise NotImplementedError
+
+    def auxiliary_losses(self, aux: dict[str, Any], target: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Weighted loss terms for ``aux`` (what forward returned there) against the target grids
+        ``[B, R, R, R]``; training adds them to the pipeline's loss. A fuser that returns ``aux``
+        defines this."""
+        raise NotImplementedError(f"fuser {self.name!r} returns aux predictions but defines no loss for them")
 
 
 class Decoder(Stage, nn.Module):

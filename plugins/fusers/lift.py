@@ -1,6 +1,11 @@
 """Camera-aware lifting: each view's feature map is extruded along its viewing axis into a voxel
 grid, and the views are fused per voxel.
 
+With ``intervals`` the encoder's first three channels are also read, per pixel, as whether the
+view's ray meets the object and where it enters and leaves it; the soft interval along each ray
+is lifted as one more channel (so its per-voxel minimum over views is a visual hull carved in
+depth too), and training supervises the three maps with the target grid's own intervals.
+
 Each voxel samples each view's map where its centre projects (``recon.core.geometry.lift``), so
 the map and the grid may have any sizes, and the only geometry is the geometry module's: a
 perspective camera changes nothing here.
@@ -8,14 +13,15 @@ perspective camera changes nothing here.
 
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import Any, Literal, Optional
 
 import torch
+import torch.nn.functional as F
 from pydantic import Field
 from torch import nn
 
 from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, PipelineError, ShapeError, hookimpl
-from recon.core.geometry import VIEW_NAMES, lift
+from recon.core.geometry import VIEW_NAMES, interval_volume, lift, ray_intervals, resample_maps
 
 Statistic = Literal["mean", "max", "min", "attention"]
 # min and max by value and index: their backward is one scatter, where amin/amax's compares every
@@ -31,6 +37,10 @@ class LiftParams(Params):
     )
     channels: Optional[int] = Field(None, ge=1, description="1x1x1 projection of the statistics to C'; none: keep them")
     sampling: Literal["bilinear", "nearest"] = "bilinear"
+    intervals: bool = Field(False, description="read channels 0-2 as each ray's hit, entry and exit depth; "
+                            "lift the soft interval as one more channel, supervised by the target's")
+    interval_weight: float = Field(1.0, ge=0, description="weight of the intervals' loss terms in training")
+    sharpness: float = Field(4.0, gt=0, description="slope of the soft interval's edges, per voxel")
 
 
 def _without_camera(views) -> list[str]:
@@ -45,7 +55,7 @@ def _no_camera_message(views: list[str]) -> str:
 
 class LiftFuser(Fuser):
     name = "lift"
-    summary = "extrudes each view's map along its camera axis (grid_sample), fuses per voxel over any views"
+    summary = "extrudes each view's map along its camera axis, fuses per voxel over any views (optionally carving each ray's interval)"
     Params = LiftParams
     takes = frozenset({"spatial"})
 
@@ -57,12 +67,18 @@ class LiftFuser(Fuser):
         self.resolution = params.resolution or ctx.resolution
         self.fusion = tuple(params.fusion)
         self.sampling = params.sampling
+        self.intervals, self.interval_weight, self.sharpness = params.intervals, params.interval_weight, params.sharpness
         c = ctx.input.channels
+        if self.intervals and c < 3:
+            raise PipelineError(
+                f"fuser 'lift' at model.fuser.params.intervals: intervals read the encoder's first 3 channels "
+                f"(hit, entry, exit), but {ctx.input.describe()} has {c}; give the encoder out_channels >= 3"
+            )
         r = self.resolution
         # A voxel's attention score is a linear function of its lifted features, so it is the
         # lifted score of the map: scored in 2D, at h*w rather than R^3 points per view.
         self.score = nn.Conv2d(c, 1, 1) if "attention" in self.fusion else None
-        stacked = c * len(self.fusion)
+        stacked = (c + self.intervals) * len(self.fusion)
         self.project = Conv3d(stacked, params.channels, 1) if params.channels else None
         self.out_spec = FeatureSpec("volume", params.channels or stacked, (r,))
 
@@ -75,6 +91,14 @@ class LiftFuser(Fuser):
 
     def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:
         volumes = self.lift(features, views)
+        aux = None
+        if self.intervals:
+            aux = self.ray_maps(features)
+            hit = torch.sigmoid(aux["hit"])
+            carved = torch.stack([interval_volume(hit[:, i], aux["near"][:, i], aux["far"][:, i], name, self.sharpness)
+                                  for i, name in enumerate(views)], dim=1)
+            aux["views"] = views
+            volumes = torch.cat([volumes, carved[:, :, None]], dim=2)
         stats, weights = [], None
         for statistic in self.fusion:
             if statistic == "attention":
@@ -87,7 +111,28 @@ class LiftFuser(Fuser):
         fused = torch.cat(stats, dim=1) if len(stats) > 1 else stats[0]
         if self.project is not None:
             fused = self.project(fused)
-        return FusionOutput(fused, weights)
+        return FusionOutput(fused, weights, aux)
+
+    def ray_maps(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Channels 0-2 at the grid's pixels ``[B, V, R', R']``: hit logits, entry and exit depths."""
+        head = resample_maps(features[:, :, :3].float(), self.resolution, self.sampling)
+        return {"hit": head[:, :, 0], "near": torch.sigmoid(head[:, :, 1]), "far": torch.sigmoid(head[:, :, 2])}
+
+    def auxiliary_losses(self, aux: dict[str, Any], target: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Each view's hit (BCE) and entry and exit depths (L1 in grid sides, where the ray hits)
+        against the target's rays at the lifted resolution, where a voxel is occupied if any of
+        the target's voxels inside it is (so the intervals never carve into the object)."""
+        grids = target.float()
+        if grids.shape[-1] != self.resolution:
+            grids = F.adaptive_max_pool3d(grids[:, None], self.resolution)[:, 0]
+        hit_loss = depth_loss = 0.0
+        for i, name in enumerate(aux["views"]):
+            hit, near, far = ray_intervals(grids > 0.5, name)
+            hit_loss = hit_loss + F.binary_cross_entropy_with_logits(aux["hit"][:, i], hit.float())
+            error = (aux["near"][:, i] - near).abs() + (aux["far"][:, i] - far).abs()
+            depth_loss = depth_loss + (error * hit).sum() / hit.sum().clamp(min=1)
+        v, w = len(aux["views"]), self.interval_weight
+        return {"interval_hit": w * hit_loss / v, "interval_depth": w * depth_loss / v}
 
 
 @hookimpl
