@@ -8,6 +8,8 @@ import torch
 from recon.core import BuildContext, FeatureSpec, PipelineError, build_model, build_stage, load_pipeline
 from recon.core.geometry import VIEW_NAMES, extrude, lift, ray_intervals, sampling_grid, visual_hull, voxel_centres
 
+from test_train_support import TINY, tiny_data  # noqa: F401 (fixture)
+
 RNG = np.random.default_rng(0)
 
 
@@ -238,3 +240,20 @@ def test_a_pipeline_with_intervals_adds_their_terms_to_its_losses():
     plain = build_model(load_pipeline("recon_lift_cpu", ["data.image_size=32", "data.resolution=32",
                                                          "model.fuser.params.resolution=16", "model.decoder.params.resolution=32"]))
     assert plain.auxiliary_losses(plain(torch.randn(1, 5, 3, 32, 32)), ball_grid(32)) == {}
+
+
+def test_training_adds_the_interval_terms_and_logs_them(tiny_data, tmp_path):
+    import json
+
+    from recon.core.engine.train import start
+
+    data = [o for o in TINY if o.startswith(("data.", "train.", "eval."))]
+    spec = load_pipeline("recon_lift_cpu", data + ["train.epochs=1", "model.fuser.params.resolution=8",
+                                                   "model.decoder.params.resolution=16", "model.fuser.params.intervals=true"])
+    start(spec, tiny_data, tmp_path / "run", quiet=True).fit()
+    record = json.loads((tmp_path / "run" / "metrics.jsonl").read_text().splitlines()[-1])
+    parts = record["terms"]
+    assert {"interval_hit", "interval_depth"} <= set(parts)
+    # The logged loss is the pipeline's composite loss plus the fuser's terms (weight 1).
+    composite = 0.3 * parts["bce"] + 0.3 * parts["dice"] + 0.2 * parts["focal"] + 0.2 * parts["iou"]
+    assert abs(record["loss"] - composite - parts["interval_hit"] - parts["interval_depth"]) < 1e-4
