@@ -200,9 +200,21 @@ def _bench_against(spec, net, other: str, one, many, masks, autocast, repeats, d
     with torch.inference_mode(), autocast:
         mine = wall_seconds(lambda: net(one, views, masks=masks[:1]), repeats, device=device)
         theirs = wall_seconds(lambda: rival(one, views, masks=masks[:1]), repeats, device=device)
+        # The arithmetic of each, so a ratio of times can be read against the ratio of work.
+        flops = [_flops(lambda m=m: m(one, views, masks=masks[:1])) for m in (net, rival)]
     return {"against": other_spec.name, "against_resolution": other_spec.data.resolution,
             "against_parameters": sum(p.numel() for p in rival.parameters()),
-            "against_s": theirs, "against_model_s": mine, "against_over_model": theirs / mine}
+            "against_s": theirs, "against_model_s": mine, "against_over_model": theirs / mine,
+            "model_gflops": flops[0] / 1e9, "against_gflops": flops[1] / 1e9}
+
+
+def _flops(fn: Callable[[], Any]) -> float:
+    """Floating-point operations of one call (a multiply-add counts two), by PyTorch's counter."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return float(counter.get_total_flops())
 
 
 def _bench_training(spec, model, images, masks, autocast, repeats, device) -> dict[str, Any]:
@@ -276,6 +288,8 @@ def _print_table(result: dict[str, Any]) -> None:
         rows.append((f"{result['against']} on the same sample ({result['against_resolution']}^3) / this model",
                      f"{result['against_over_model']:.2f}x ({result['against_s'] * 1e3:.1f} ms / "
                      f"{result['against_model_s'] * 1e3:.1f} ms)"))
+        rows.append(("  their arithmetic per sample", f"{result['against_gflops'] / result['model_gflops']:.2f}x "
+                     f"({result['against_gflops']:.1f} / {result['model_gflops']:.1f} GFLOP)"))
     if "compile_s" in result:
         rows.append(("torch.compile, first call", f"{result['compile_s']:.1f} s"))
     if "compile_error" in result:

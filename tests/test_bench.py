@@ -93,6 +93,7 @@ def test_bench_times_another_pipeline_on_the_same_sample(capsys):
     result = json.loads(capsys.readouterr().out)
     assert result["against"] == "visual_hull" and result["against_s"] > 0
     assert abs(result["against_over_model"] - result["against_s"] / result["against_model_s"]) < 1e-9
+    assert result["model_gflops"] > 0 and result["against_gflops"] >= 0
 
 
 def test_bench_refuses_a_pipeline_that_reads_other_views(capsys):
