@@ -253,7 +253,7 @@ def test_training_adds_the_interval_terms_and_logs_them(tiny_data, tmp_path):
     start(spec, tiny_data, tmp_path / "run", quiet=True).fit()
     record = json.loads((tmp_path / "run" / "metrics.jsonl").read_text().splitlines()[-1])
     parts = record["terms"]
-    assert {"interval_hit", "interval_depth"} <= set(parts)
+    assert {"interval_hit", "interval_depth"} <= set(parts) <= set(record["val_terms"])
     # The logged loss is the pipeline's composite loss plus the fuser's terms (weight 1).
     composite = 0.3 * parts["bce"] + 0.3 * parts["dice"] + 0.2 * parts["focal"] + 0.2 * parts["iou"]
     assert abs(record["loss"] - composite - parts["interval_hit"] - parts["interval_depth"]) < 1e-4

@@ -70,8 +70,9 @@ def forward(model: torch.nn.Module, batch: dict, train: TrainSpec, device: torch
 
 @torch.inference_mode()
 def predict(model: torch.nn.Module, loader: DataLoader, train: TrainSpec, device: torch.device,
-            views: Sequence[str] | None = None) -> Iterator[tuple[dict, np.ndarray, torch.Tensor]]:
-    """``(batch, probabilities [B, R, R, R] float32 numpy, logits on the device)`` for each batch.
+            views: Sequence[str] | None = None) -> Iterator[tuple[dict, np.ndarray, ReconOutput]]:
+    """``(batch, probabilities [B, R, R, R] float32 numpy, the model's output on the device)`` for
+    each batch.
 
     ``views`` keeps only those views of each batch (evaluation by number of views).
     """
@@ -80,8 +81,8 @@ def predict(model: torch.nn.Module, loader: DataLoader, train: TrainSpec, device
         batch = to_device(batch, device)
         if views is not None:
             batch = select_views(batch, views)
-        logits = forward(model, batch, train, device).logits
-        yield batch, torch.sigmoid(logits).cpu().numpy(), logits
+        out = forward(model, batch, train, device)
+        yield batch, torch.sigmoid(out.logits).cpu().numpy(), out
 
 
 # Batch entries with a view axis beside the images: masks, and a dataset source's cameras.

@@ -321,10 +321,7 @@ class Trainer:
         t0 = time.perf_counter()
         batch = to_device(next(batches), self.device)
         t1 = time.perf_counter()
-        out = forward(self.net, batch, self.cfg, self.device)
-        total, terms = self.loss_fn.breakdown(out.logits, batch["voxels"])
-        for name, term in self.model.auxiliary_losses(out, batch["voxels"]).items():
-            total, terms[name] = total + term, term.detach()
+        total, terms = self._loss(forward(self.net, batch, self.cfg, self.device), batch["voxels"])
         value, terms, samples = self._across_ranks(total, terms, len(batch["ids"]))
         t2 = time.perf_counter()
         if not math.isfinite(value):
@@ -333,6 +330,13 @@ class Trainer:
         _sync(self.device)
         t3 = time.perf_counter()
         self.sums.add(value, terms, samples, (t1 - t0, t2 - t1, t3 - t2))
+
+    def _loss(self, out, target: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The pipeline's loss plus the fuser's own terms (if any), and every term for the logs."""
+        total, terms = self.loss_fn.breakdown(out.logits, target)
+        for name, term in self.model.auxiliary_losses(out, target).items():
+            total, terms[name] = total + term, term.detach()
+        return total, terms
 
     def _across_ranks(self, total: torch.Tensor, terms: dict[str, torch.Tensor], samples: int):
         """The batch's loss and terms as floats, averaged over the processes, and its samples summed.
@@ -377,8 +381,8 @@ class Trainer:
         # Each process validates every world-th sample; the sums below are then all-reduced.
         shard = torch.utils.data.Subset(self.val_set, range(self.dist.rank, len(self.val_set), self.dist.world))
         loader = make_loader(shard, e.batch_size, self.spec.data.num_workers)
-        for batch, probs, logits in predict(self.model, loader, self.cfg, self.device):
-            total, parts = self.loss_fn.breakdown(logits, batch["voxels"])
+        for batch, probs, out in predict(self.model, loader, self.cfg, self.device):
+            total, parts = self._loss(out, batch["voxels"])
             loss, batches = loss + float(total), batches + 1
             for name, value in parts.items():
                 terms[name] = terms.get(name, 0.0) + float(value)
