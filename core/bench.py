@@ -200,8 +200,11 @@ def _bench_against(spec, net, other: str, one, many, masks, autocast, repeats, d
     with torch.inference_mode(), autocast:
         mine = wall_seconds(lambda: net(one, views, masks=masks[:1]), repeats, device=device)
         theirs = wall_seconds(lambda: rival(one, views, masks=masks[:1]), repeats, device=device)
-        # The arithmetic of each, so a ratio of times can be read against the ratio of work.
-        flops = [_flops(lambda m=m: m(one, views, masks=masks[:1])) for m in (net, rival)]
+        # The arithmetic of each, so a ratio of times can be read against the ratio of work:
+        # counted on two samples, since the counter does not see the oneDNN call that a batch of
+        # one takes in recon's Conv3d.
+        two, two_masks = torch.cat([one, one]), torch.cat([masks[:1], masks[:1]])
+        flops = [_flops(lambda m=m: m(two, views, masks=two_masks)) / 2 for m in (net, rival)]
     return {"against": other_spec.name, "against_resolution": other_spec.data.resolution,
             "against_parameters": sum(p.numel() for p in rival.parameters()),
             "against_s": theirs, "against_model_s": mine, "against_over_model": theirs / mine,
