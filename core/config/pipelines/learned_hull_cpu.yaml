@@ -11,6 +11,6 @@ model:
     params: {source: mask, size: 32}
   fuser:
     type: lift
-    params: {resolution: 32, fusion: [min, max, mean], channels: null, sampling: nearest}
+    params: {resolution: 32, fusion: [min, max, mean], channels: null, sampling: nearest, intervals: false}
 train:
   epochs: 12
