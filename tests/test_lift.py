@@ -238,7 +238,8 @@ def test_a_pipeline_with_intervals_adds_their_terms_to_its_losses():
     assert all(g is not None and g.abs().sum() > 0 for g in encoder_grads[-2:])
     # Without intervals there is nothing to add.
     plain = build_model(load_pipeline("recon_lift_cpu", ["data.image_size=32", "data.resolution=32",
-                                                         "model.fuser.params.resolution=16", "model.decoder.params.resolution=32"]))
+                                                         "model.fuser.params.resolution=16", "model.decoder.params.resolution=32",
+                                                         "model.fuser.params.intervals=false"]))
     assert plain.auxiliary_losses(plain(torch.randn(1, 5, 3, 32, 32)), ball_grid(32)) == {}
 
 
