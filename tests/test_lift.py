@@ -6,8 +6,9 @@ import pytest
 import torch
 
 from recon.core import BuildContext, FeatureSpec, PipelineError, build_model, build_stage, load_pipeline
-from recon.core.geometry import VIEW_NAMES, extrude, lift, ray_intervals, sampling_grid, visual_hull, voxel_centres
+from recon.core.geometry import VIEW_NAMES, extrude, lift, ray_intervals, sampling_grid, visual_hull
 
+from test_geometry import solid_ball
 from test_train_support import TINY, tiny_data  # noqa: F401 (fixture)
 
 RNG = np.random.default_rng(0)
@@ -178,8 +179,7 @@ def test_learned_hull_trains_a_step_from_masks():
 
 
 def ball_grid(r):
-    x, y, z = np.moveaxis(voxel_centres(r), -1, 0)
-    return torch.from_numpy((x ** 2 + (y - 0.1) ** 2 + (z + 0.05) ** 2) < 0.3 ** 2)[None].float()
+    return torch.from_numpy(solid_ball(r))[None].float()
 
 
 def true_ray_maps(voxels, views):

@@ -90,28 +90,28 @@ class LiftFuser(Fuser):
         return torch.stack([lift(features[:, i], name, self.resolution, self.sampling) for i, name in enumerate(views)], dim=1)
 
     def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:
-        volumes = self.lift(features, views)
-        aux = None
+        groups, aux = [self.lift(features, views)], None
         if self.intervals:
             aux = self.ray_maps(features)
             hit = torch.sigmoid(aux["hit"])
             carved = torch.stack([interval_volume(hit[:, i], aux["near"][:, i], aux["far"][:, i], name, self.sharpness)
                                   for i, name in enumerate(views)], dim=1)
             aux["views"] = views
-            volumes = torch.cat([volumes, carved[:, :, None]], dim=2)
-        stats, weights = [], None
+            # Fused beside the features rather than concatenated to them: no second copy of the
+            # per-view volumes, and the same channels (each statistic's features, then its carving).
+            groups.append(carved[:, :, None])
+        weights = None
+        if "attention" in self.fusion:
+            scores = self.lift(self.score(features.flatten(0, 1)).unflatten(0, features.shape[:2]), views)
+            weights = scores.softmax(dim=1)  # [B, V, 1, R', R', R']
+        stats = []
         for statistic in self.fusion:
-            if statistic == "attention":
-                scores = self.lift(self.score(features.flatten(0, 1)).unflatten(0, features.shape[:2]), views)
-                weights = scores.softmax(dim=1)  # [B, V, 1, R', R', R']
-                stats.append((volumes * weights).sum(dim=1))
-                weights = weights.squeeze(2)
-            else:
-                stats.append(_REDUCE[statistic](volumes))
+            for volumes in groups:
+                stats.append((volumes * weights).sum(dim=1) if statistic == "attention" else _REDUCE[statistic](volumes))
         fused = torch.cat(stats, dim=1) if len(stats) > 1 else stats[0]
         if self.project is not None:
             fused = self.project(fused)
-        return FusionOutput(fused, weights, aux)
+        return FusionOutput(fused, weights.squeeze(2) if weights is not None else None, aux)
 
     def ray_maps(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
         """Channels 0-2 at the grid's pixels ``[B, V, R', R']``: hit logits, entry and exit depths."""
