@@ -245,6 +245,23 @@ def ray_intervals(voxels: torch.Tensor, view: str) -> tuple[torch.Tensor, torch.
     return hit, near, far
 
 
+def hull_intervals(hits: torch.Tensor, views: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Where each view's rays enter and leave the visual hull of silhouettes ``hits`` ``[..., V, R, R]``
+    (bool, one per name in ``views``, at the pixels of an ``R^3`` grid's views).
+
+    Returns ``(hit, near, far)``, each ``[..., V, R, R]``, as :func:`ray_intervals` gives them for
+    the hull. Along a view's rays the hull is set by the other views alone: it bounds where the
+    object can lie in depth, which that view's own image cannot tell.
+    """
+    r = hits.shape[-1]
+    hull = None
+    for i, view in enumerate(views):
+        extruded = camera_to_grid(hits[..., i, :, :, None].expand(*hits.shape[:-3], r, r, r), view)
+        hull = extruded if hull is None else hull & extruded
+    rays = [ray_intervals(hull, view) for view in views]
+    return tuple(torch.stack([ray[k] for ray in rays], dim=-3) for k in range(3))
+
+
 def interval_volume(hit: torch.Tensor, near: torch.Tensor, far: torch.Tensor, view: str,
                     sharpness: Optional[float] = None) -> torch.Tensor:
     """The grid ``[..., R, R, R]`` occupied along each of ``view``'s rays between ``near`` and ``far``.

@@ -6,7 +6,7 @@ import torch
 
 from recon.core.geometry import (
     VIEW_NAMES, ViewError, camera_to_grid, check_views, extrude, grid_to_camera, interval_volume, project_mask,
-    ray_intervals, visual_hull, world_to_image, voxel_centres,
+    hull_intervals, ray_intervals, visual_hull, world_to_image, voxel_centres,
 )
 
 
@@ -108,6 +108,26 @@ def test_ray_intervals_measure_depth_from_the_camera():
     hit, near, far = ray_intervals(voxels, "back")  # looking along -y: meets y = 4 first
     assert (float(near[0, row, 7 - col]), float(far[0, row, 7 - col])) == (3 / 8, 6 / 8)
     assert float(near.sum()) == 3 / 8  # rays that hit nothing read 0
+
+
+def test_hull_intervals_are_the_rays_through_the_visual_hull_and_bound_the_objects():
+    ball = solid_ball(16)
+    hits = torch.stack([torch.from_numpy(project_mask(ball, v)) for v in VIEW_NAMES])[None]  # [1, V, R, R]
+    hit, near, far = hull_intervals(hits, VIEW_NAMES)
+    hull = torch.from_numpy(visual_hull({v: project_mask(ball, v) for v in VIEW_NAMES}, 16))
+    for i, view in enumerate(VIEW_NAMES):
+        for got, expected in zip((hit, near, far), ray_intervals(hull, view)):
+            torch.testing.assert_close(got[0, i], expected)
+        _, ball_near, ball_far = ray_intervals(torch.from_numpy(ball), view)
+        assert (near[0, i] <= ball_near).all() and (far[0, i] >= ball_far).all()
+        assert (near[0, i] < ball_near).any()  # the ball is rounder than its hull
+    # A box's silhouettes fix it: its hull's intervals are its own.
+    box = torch.zeros(16, 16, 16, dtype=torch.bool)
+    box[2:9, 5:14, 3:7] = True
+    _, near, far = hull_intervals(torch.stack([torch.from_numpy(project_mask(box.numpy(), v)) for v in VIEW_NAMES]), VIEW_NAMES)
+    for i, view in enumerate(VIEW_NAMES):
+        _, box_near, box_far = ray_intervals(box, view)
+        torch.testing.assert_close((near[i], far[i]), (box_near, box_far))
 
 
 def test_a_sharp_soft_interval_is_the_exact_one():

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from recon.core import BuildContext, FeatureSpec, PipelineError, build_model, build_stage, load_pipeline
-from recon.core.geometry import VIEW_NAMES, extrude, lift, ray_intervals, sampling_grid, visual_hull
+from recon.core.geometry import VIEW_NAMES, extrude, hull_intervals, lift, ray_intervals, sampling_grid, visual_hull
+from recon.plugins.fusers.lift import _INSIDE_HULL
 
 from test_geometry import solid_ball
 from test_train_support import TINY, tiny_data  # noqa: F401 (fixture)
@@ -182,16 +183,24 @@ def ball_grid(r):
     return torch.from_numpy(solid_ball(r))[None].float()
 
 
-def true_ray_maps(voxels, views):
-    """Encoder maps [1, V, 3, R, R] whose channels 0-2 give the target's own hit, entry and exit."""
-    def logit(p):
-        p = p.clamp(1e-6, 1 - 1e-6)
-        return torch.log(p / (1 - p))
-    maps = []
-    for view in views:
-        hit, near, far = ray_intervals(voxels > 0.5, view)
-        maps.append(torch.stack([torch.where(hit, 20.0, -20.0), logit(near), logit(far)], dim=1))
-    return torch.stack(maps, dim=1)
+def _logit(p):
+    p = p.clamp(1e-6, 1 - 1e-6)
+    return torch.log(p / (1 - p))
+
+
+def true_ray_maps(voxels, views, depth_logits=None):
+    """Encoder maps [1, V, 3, R, R] whose channel 0 gives the target's own hits, and channels 1-2
+    its entry and exit as the fuser reads them: fractions of the hull's span along each ray
+    (or ``depth_logits`` everywhere)."""
+    rays = [ray_intervals(voxels > 0.5, view) for view in views]
+    hit, near, far = (torch.stack([ray[k] for ray in rays], dim=1) for k in range(3))
+    _, low, high = hull_intervals(hit, views)
+    span = (high - low).clamp(min=1e-6)
+    if depth_logits is None:
+        into, out = _logit((near - low) / span) - _INSIDE_HULL, _logit((high - far) / span) - _INSIDE_HULL
+    else:
+        into = out = torch.full_like(near, depth_logits)
+    return torch.stack([torch.where(hit, 20.0, -20.0), into, out], dim=2)
 
 
 def test_intervals_from_the_true_rays_carve_the_object_and_cost_nothing():
@@ -208,18 +217,30 @@ def test_intervals_from_the_true_rays_carve_the_object_and_cost_nothing():
     assert float(fuser.auxiliary_losses(out.aux, fine)["interval_depth"]) < 1e-5
 
 
+def test_depths_at_the_ends_of_the_hulls_span_carve_the_visual_hull():
+    voxels = ball_grid(16)
+    fuser = lift_fuser(map_channels=3, fusion=["min"], intervals=True, sharpness=50.0)
+    out = fuser(true_ray_maps(voxels, VIEW_NAMES, depth_logits=-30.0), VIEW_NAMES)
+    masks = {view: ray_intervals(voxels[0] > 0.5, view)[0].numpy() for view in VIEW_NAMES}
+    np.testing.assert_array_equal(out.fused[0, 3].numpy() > 0.5, visual_hull(masks, 16))
+    # The ball is rounder than its hull: the carving is exact only where the depths are.
+    assert float(fuser.auxiliary_losses(out.aux, voxels)["interval_depth"]) > 0.01
+
+
 def test_wrong_intervals_cost_and_teach_the_encoder_maps():
     voxels = ball_grid(16)
     maps = true_ray_maps(voxels, VIEW_NAMES)
+    # Rays the ball enters past the hull's own entry, where an earlier entry is a wrong one.
+    deeper = (maps[:, :, 0] > 0) & (maps[:, :, 1] > _logit(torch.tensor(0.01)) - _INSIDE_HULL)
     maps[:, :, 1] -= 2.0  # every ray enters too early
     maps.requires_grad_(True)
     fuser = lift_fuser(map_channels=3, intervals=True, interval_weight=0.5)
     losses = fuser.auxiliary_losses(fuser(maps, VIEW_NAMES).aux, voxels)
-    assert float(losses["interval_depth"].detach()) > 0.05
+    assert float(losses["interval_depth"].detach()) > 1e-3  # the true maps cost under 1e-5
     losses["interval_depth"].backward()
-    # Entry depths are pushed later (the gradient of the loss is negative) only where rays hit.
-    hit = maps[:, :, 0] > 0
-    assert (maps.grad[:, :, 1][hit] < 0).all() and (maps.grad[:, :, 1][~hit] == 0).all()
+    # Entry depths are pushed later (the gradient of the loss is negative); rays that miss get none.
+    assert deeper.sum() >= 50 and (maps.grad[:, :, 1][deeper] < 0).all()
+    assert (maps.grad[:, :, 1][maps[:, :, 0] < 0] == 0).all()
 
 
 def test_intervals_need_three_encoder_channels():

@@ -4,7 +4,10 @@ grid, and the views are fused per voxel.
 With ``intervals`` the encoder's first three channels are also read, per pixel, as whether the
 view's ray meets the object and where it enters and leaves it; the soft interval along each ray
 is lifted as one more channel (so its per-voxel minimum over views is a visual hull carved in
-depth too), and training supervises the three maps with the target grid's own intervals.
+depth too), and training supervises the three maps with the target grid's own intervals. A
+view cannot see how far away the object is (it may be anywhere in the cube), only how its
+surface runs in depth; so entry and exit are read as fractions of the span that the hull of
+all the views' predicted silhouettes leaves each ray, which the other views fix.
 
 Each voxel samples each view's map where its centre projects (``recon.core.geometry.lift``), so
 the map and the grid may have any sizes, and the only geometry is the geometry module's: a
@@ -21,11 +24,14 @@ from pydantic import Field
 from torch import nn
 
 from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, PipelineError, ShapeError, hookimpl
-from recon.core.geometry import VIEW_NAMES, interval_volume, lift, ray_intervals, resample_maps
+from recon.core.geometry import VIEW_NAMES, hull_intervals, interval_volume, lift, ray_intervals, resample_maps
 
 Statistic = Literal["mean", "max", "min", "attention"]
 # min and max by value and index: their backward is one scatter, where amin/amax's compares every
 # view with the result (measured 2x slower for a whole min/max/mean fusion step).
+# Added to the entry and exit logits: maps of zeros carve an eighth of the hull's span from each
+# end of a ray, so a fresh encoder starts near the hull rather than carving it away.
+_INSIDE_HULL = -2.0
 _REDUCE = {"mean": lambda v: v.mean(dim=1), "max": lambda v: v.max(dim=1).values, "min": lambda v: v.min(dim=1).values}
 
 
@@ -92,7 +98,7 @@ class LiftFuser(Fuser):
     def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:
         groups, aux = [self.lift(features, views)], None
         if self.intervals:
-            aux = self.ray_maps(features)
+            aux = self.ray_maps(features, views)
             hit = torch.sigmoid(aux["hit"])
             carved = torch.stack([interval_volume(hit[:, i], aux["near"][:, i], aux["far"][:, i], name, self.sharpness)
                                   for i, name in enumerate(views)], dim=1)
@@ -113,10 +119,17 @@ class LiftFuser(Fuser):
             fused = self.project(fused)
         return FusionOutput(fused, weights.squeeze(2) if weights is not None else None, aux)
 
-    def ray_maps(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Channels 0-2 at the grid's pixels ``[B, V, R', R']``: hit logits, entry and exit depths."""
+    def ray_maps(self, features: torch.Tensor, views: tuple[str, ...]) -> dict[str, torch.Tensor]:
+        """Channels 0-2 at the grid's pixels ``[B, V, R', R']``: hit logits, entry and exit depths,
+        the depths placed inside the predicted hull's span along each ray (a constant there:
+        the silhouettes learn from their own loss, not through the hull)."""
         head = resample_maps(features[:, :, :3].float(), self.resolution, self.sampling)
-        return {"hit": head[:, :, 0], "near": torch.sigmoid(head[:, :, 1]), "far": torch.sigmoid(head[:, :, 2])}
+        with torch.no_grad():
+            _, low, high = hull_intervals(head[:, :, 0] > 0, views)
+        span = high - low
+        return {"hit": head[:, :, 0],
+                "near": low + span * torch.sigmoid(head[:, :, 1] + _INSIDE_HULL),
+                "far": high - span * torch.sigmoid(head[:, :, 2] + _INSIDE_HULL)}
 
     def auxiliary_losses(self, aux: dict[str, Any], target: torch.Tensor) -> dict[str, torch.Tensor]:
         """Each view's hit (BCE) and entry and exit depths (L1 in grid sides, where the ray hits)
