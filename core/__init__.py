@@ -7,7 +7,7 @@
 
 from .errors import CheckpointError, DataError, PipelineError, PluginError, ReconError, ShapeError
 from .model.contracts import FeatureSpec
-from .model.layers import Conv3d
+from .model.layers import Conv3d, UpsamplingSequential
 from .model.stages import BuildContext, Decoder, Encoder, FusionOutput, Fuser, Loss, Params, PostProcessor, Stage
 from .registry import ENTRY_POINT_GROUP, get_registry, hookimpl, reset_registry
 from .config.loader import dump_pipeline, load_pipeline, load_pipeline_dict
@@ -22,5 +22,5 @@ __all__ = [
     "FusionOutput", "Fuser", "Loss", "Params", "PipelineError", "PipelineSpec", "PluginError", "PostProcessor",
     "PostprocChain", "ReconError", "ReconOutput", "Reconstructor", "ShapeError", "Stage", "build_loss",
     "build_model", "build_postproc", "build_stage", "dump_pipeline", "get_registry", "hookimpl", "load_pipeline",
-    "load_pipeline_dict", "reset_registry",
+    "UpsamplingSequential", "load_pipeline_dict", "reset_registry",
 ]

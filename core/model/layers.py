@@ -26,3 +26,68 @@ class Conv3d(nn.Conv3d):
         ):
             return torch.mkldnn_convolution(input, weight, bias, self.padding, self.stride, self.dilation, self.groups)
         return super()._conv_forward(input, weight, bias)
+
+
+# Per axis, a 3-tap kernel over a nearest x2 upsampling is two 2-tap kernels over the input:
+# output 2i reads inputs (i-1, i) with taps (k0, k1 + k2), output 2i+1 reads (i, i+1) with (k0 + k1, k2).
+_PHASE_TAPS = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 1.0, 1.0]], [[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]])  # [phase, tap, k]
+
+
+def _is_nearest_x2(module: nn.Module) -> bool:
+    if not isinstance(module, nn.Upsample) or module.mode != "nearest" or module.size is not None:
+        return False
+    scales = module.scale_factor if isinstance(module.scale_factor, tuple) else (module.scale_factor,) * 3
+    return all(float(s) == 2.0 for s in scales)
+
+
+def _is_same_3x3x3(conv: nn.Module) -> bool:
+    return isinstance(conv, nn.Conv3d) and conv.kernel_size == (3, 3, 3) and conv.stride == (1, 1, 1) \
+        and conv.padding == (1, 1, 1) and conv.dilation == (1, 1, 1) and conv.groups == 1 and conv.padding_mode == "zeros"
+
+
+def upsampled_conv3d(x: torch.Tensor, conv: nn.Conv3d) -> torch.Tensor:
+    """``conv(F.interpolate(x, scale_factor=2, mode="nearest"))`` for a 3x3x3 ``conv`` of padding 1,
+    without the upsampled copy: each of the 8 output phases is a 2x2x2 convolution of ``x``,
+    all 8 in one convolution of 8x the output channels, then interleaved. Exact up to float
+    rounding (the zero padding of the upsampled grid is the zero padding of ``x``), at 8/27 of
+    the multiply-adds, and on CPU oneDNN runs the wider convolution several times faster."""
+    batch, _, d, h, w = x.shape
+    out_channels = conv.out_channels
+    taps = _PHASE_TAPS.to(conv.weight)
+    weight = torch.einsum("aik,bjl,cmn,oqkln->abcoqijm", taps, taps, taps, conv.weight).flatten(0, 3)
+    bias = conv.bias.repeat(8) if conv.bias is not None else None
+    phases = conv._conv_forward(x, weight, bias).unflatten(1, (2, 2, 2, out_channels))  # [B, 2, 2, 2, O, d+1, h+1, w+1]
+    # Channels-last in, channels-last out, so the layers after it keep oneDNN's layout.
+    last = x.is_contiguous(memory_format=torch.channels_last_3d) and not x.is_contiguous()
+    if last:
+        out = x.new_empty(batch, d, 2, h, 2, w, 2, out_channels, dtype=phases.dtype)
+    else:
+        out = x.new_empty(batch, out_channels, d, 2, h, 2, w, 2, dtype=phases.dtype)
+    for a in (0, 1):
+        for b in (0, 1):
+            for c in (0, 1):
+                window = phases[:, a, b, c, :, a:a + d, b:b + h, c:c + w]
+                if last:
+                    out[:, :, a, :, b, :, c] = window.permute(0, 2, 3, 4, 1)
+                else:
+                    out[:, :, :, a, :, b, :, c] = window
+    if last:
+        return out.reshape(batch, 2 * d, 2 * h, 2 * w, out_channels).permute(0, 4, 1, 2, 3)
+    return out.reshape(batch, out_channels, 2 * d, 2 * h, 2 * w)
+
+
+class UpsamplingSequential(nn.Sequential):
+    """``nn.Sequential`` that runs a nearest x2 ``nn.Upsample`` followed by a same-size 3x3x3
+    convolution as one :func:`upsampled_conv3d`. The modules (and so the checkpoints, the batch
+    norm folding and the parameters) are those of a plain ``Sequential``; only the arithmetic
+    changes, by float rounding."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        modules = list(self)
+        i = 0
+        while i < len(modules):
+            if i + 1 < len(modules) and _is_nearest_x2(modules[i]) and _is_same_3x3x3(modules[i + 1]):
+                x, i = upsampled_conv3d(x, modules[i + 1]), i + 2
+            else:
+                x, i = modules[i](x), i + 1
+        return x

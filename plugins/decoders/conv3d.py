@@ -10,7 +10,7 @@ import torch
 from pydantic import Field
 from torch import nn
 
-from recon.core import BuildContext, Conv3d, Decoder, Params, PipelineError, hookimpl
+from recon.core import BuildContext, Conv3d, Decoder, Params, PipelineError, UpsamplingSequential, hookimpl
 
 
 class Conv3dParams(Params):
@@ -56,7 +56,7 @@ class Conv3dDecoder(Decoder):
             blocks += [nn.ReLU(inplace=True), nn.Dropout3d(params.dropout)]
         blocks += [nn.Upsample(scale_factor=2, mode=params.upsample)] * max(0, ups - n)
         blocks.append(Conv3d(ch[-1], 1, 3, padding=1))
-        self.conv = nn.Sequential(*blocks)
+        self.conv = UpsamplingSequential(*blocks)
 
     def forward(self, fused: torch.Tensor) -> torch.Tensor:
         x = self.fc(fused).view(-1, self.c0, self.base, self.base, self.base)

@@ -1,0 +1,66 @@
+"""The shared layers: the same results as PyTorch's, by faster kernels."""
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from recon.core import BuildContext, Conv3d, FeatureSpec, UpsamplingSequential, build_stage
+from recon.core.model import layers
+
+
+def test_conv3d_for_a_batch_of_one_agrees_with_pytorchs():
+    conv = Conv3d(4, 3, 3, padding=1)
+    x = torch.randn(1, 4, 5, 6, 7)
+    torch.testing.assert_close(conv(x), F.conv3d(x, conv.weight, conv.bias, padding=1), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+@pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last_3d])
+@pytest.mark.parametrize("bias", [True, False])
+def test_upsampled_conv3d_is_the_convolution_of_the_upsampled_input(batch, layout, bias):
+    conv = Conv3d(5, 4, 3, padding=1, bias=bias)
+    x = torch.randn(batch, 5, 3, 4, 6).to(memory_format=layout).requires_grad_()
+    expected = conv(F.interpolate(x, scale_factor=2, mode="nearest"))
+    got = layers.upsampled_conv3d(x, conv)
+    assert got.shape == (batch, 4, 6, 8, 12)
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+    assert got.is_contiguous(memory_format=layout)
+    g = torch.randn_like(expected)
+    params = [x, conv.weight] + ([conv.bias] if bias else [])
+    for a, b in zip(torch.autograd.grad((got * g).sum(), params), torch.autograd.grad((expected * g).sum(), params)):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
+
+
+def _count_fusions(monkeypatch) -> list:
+    calls = []
+    real = layers.upsampled_conv3d
+    monkeypatch.setattr(layers, "upsampled_conv3d", lambda x, conv: calls.append(conv) or real(x, conv))
+    return calls
+
+
+@pytest.mark.parametrize("modules, fused", [
+    ([nn.Upsample(scale_factor=2, mode="nearest"), Conv3d(3, 2, 3, padding=1), nn.ReLU()], 1),
+    ([nn.Upsample(scale_factor=(2, 2, 2)), nn.Conv3d(3, 2, 3, padding=1, bias=False), nn.BatchNorm3d(2),
+      nn.Upsample(scale_factor=2), Conv3d(2, 1, 3, padding=1)], 2),
+    ([nn.Upsample(scale_factor=2, mode="trilinear"), Conv3d(3, 2, 3, padding=1)], 0),
+    ([nn.Upsample(scale_factor=4), Conv3d(3, 2, 3, padding=1)], 0),
+    ([nn.Upsample(scale_factor=2), Conv3d(3, 2, 3, padding=2, dilation=2)], 0),
+    ([nn.Upsample(scale_factor=2), Conv3d(3, 2, 1)], 0),
+])
+def test_upsampling_sequential_fuses_only_what_it_computes_exactly(monkeypatch, modules, fused):
+    plain = nn.Sequential(*modules).eval()
+    fast = UpsamplingSequential(*modules).eval()
+    calls = _count_fusions(monkeypatch)
+    x = torch.randn(2, 3, 4, 4, 4)
+    torch.testing.assert_close(fast(x), plain(x), rtol=1e-5, atol=1e-5)
+    assert len(calls) == fused
+    assert list(fast.state_dict()) == list(plain.state_dict())  # checkpoints do not change
+
+
+def test_the_papers_decoder_upsamples_by_phases(monkeypatch):
+    ctx = BuildContext(views=("front",), image_size=32, resolution=32, input=FeatureSpec("vector", 16))
+    decoder = build_stage("decoder", {"type": "conv3d", "params": {"hidden": 32, "channels": [8, 4, 2]}}, ctx).eval()
+    calls = _count_fusions(monkeypatch)
+    assert decoder(torch.randn(2, 16)).shape == (2, 32, 32, 32)
+    assert len(calls) == 2  # both x2 upsamplings (8^3 -> 16^3 -> 32^3)
