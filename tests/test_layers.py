@@ -9,10 +9,19 @@ from recon.core import BuildContext, Conv3d, FeatureSpec, UpsamplingSequential, 
 from recon.core.model import layers
 
 
-def test_conv3d_for_a_batch_of_one_agrees_with_pytorchs():
-    conv = Conv3d(4, 3, 3, padding=1)
-    x = torch.randn(1, 4, 5, 6, 7)
-    torch.testing.assert_close(conv(x), F.conv3d(x, conv.weight, conv.bias, padding=1), rtol=1e-5, atol=1e-5)
+@pytest.mark.parametrize("batch", [1, 3])
+@pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last_3d])
+@pytest.mark.parametrize("out_channels, kernel, padding", [(3, 3, 1), (1, 3, 1), (1, 3, 0), (1, 1, 0), (2, 5, 2)])
+def test_conv3d_agrees_with_pytorchs_with_its_gradients(batch, layout, out_channels, kernel, padding):
+    # A batch of one takes oneDNN; one output channel of a 3x3x3 "same" convolution, its depth taps.
+    conv = Conv3d(4, out_channels, kernel, padding=padding)
+    x = torch.randn(batch, 4, 5, 6, 7).to(memory_format=layout).requires_grad_()
+    got, expected = conv(x), F.conv3d(x, conv.weight, conv.bias, padding=padding)
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+    g = torch.randn_like(expected)
+    params = [x, conv.weight, conv.bias]
+    for a, b in zip(torch.autograd.grad((got * g).sum(), params), torch.autograd.grad((expected * g).sum(), params)):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
 
 
 @pytest.mark.parametrize("batch", [1, 3])

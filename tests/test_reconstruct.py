@@ -223,7 +223,8 @@ def test_cli_batch_and_single(fixed_ckpt, dataset, tmp_path, capsys):
 def test_benchmark_runs(fixed_ckpt):
     figures = benchmark(fixed_ckpt, repeats=1, batch=2)
     assert set(figures) >= {"end_to_end_s", "encoder_s", "batch_per_sample_s"}
-    assert figures["end_to_end_s"] > figures["encoder_s"] > 0
+    # Figures only: which is faster is the benchmark's to say, not a test's (a busy machine reorders them).
+    assert all(figures[k] > 0 for k in ("end_to_end_s", "encoder_s", "batch_per_sample_s"))
 
 
 # Bad input, each refused with a message naming the file -----------------------------------------

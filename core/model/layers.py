@@ -3,29 +3,54 @@
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 
-class Conv3d(nn.Conv3d):
-    """``nn.Conv3d`` that takes oneDNN's kernel for single-sample CPU batches.
+def conv3d(input: torch.Tensor, weight: torch.Tensor, bias, padding: tuple[int, int, int],
+           stride: tuple[int, int, int] = (1, 1, 1), dilation: tuple[int, int, int] = (1, 1, 1),
+           groups: int = 1) -> torch.Tensor:
+    """``F.conv3d`` with zero padding, by oneDNN for a single float32 CPU sample.
 
     PyTorch's CPU dispatcher sends a batch of one with ``C * D * H <= 20480`` (every late layer
     of a 64^3 decoder) to its native kernel, about 10x slower than oneDNN's on those shapes.
     Larger batches already take oneDNN, so training is unchanged; results agree to float32 rounding.
     """
+    if (
+        input.shape[0] == 1
+        and input.device.type == "cpu"
+        and input.dtype == torch.float32
+        and torch.backends.mkldnn.is_available()
+        and not torch.compiler.is_compiling()  # torch.compile cannot trace the oneDNN call
+    ):
+        return torch.mkldnn_convolution(input, weight, bias, padding, stride, dilation, groups)
+    return F.conv3d(input, weight, bias, stride, padding, dilation, groups)
+
+
+def _one_channel_conv3d(input: torch.Tensor, weight: torch.Tensor, bias) -> torch.Tensor:
+    """A 3x3x3 convolution of padding 1 to one output channel (every 3D decoder's last layer).
+
+    oneDNN runs a convolution to a single channel far below its speed for a few channels, so the
+    three depth taps are computed as three channels of a 1x3x3 convolution and summed shifted
+    along depth: out[d] = tap0[d-1] + tap1[d] + tap2[d+1]. Measured on this project's CPU (one
+    thread, batch 1 to 8, 32^3 and 64^3, 4 input channels): 1.7-3x faster forward, 1.2-4x with
+    the backward.
+    """
+    taps = conv3d(input, weight[0].transpose(0, 1)[:, :, None], None, (0, 1, 1))  # [B, 3, D, H, W]
+    out = taps[:, 1] + F.pad(taps[:, 0, :-1], (0, 0, 0, 0, 1, 0)) + F.pad(taps[:, 2, 1:], (0, 0, 0, 0, 0, 1))
+    return (out if bias is None else out + bias)[:, None]
+
+
+class Conv3d(nn.Conv3d):
+    """``nn.Conv3d`` with faster CPU kernels for what 3D decoders do: a single sample
+    (:func:`conv3d`) and a last layer to one channel (:func:`_one_channel_conv3d`)."""
 
     def _conv_forward(self, input: torch.Tensor, weight: torch.Tensor, bias):
-        if (
-            input.shape[0] == 1
-            and input.device.type == "cpu"
-            and input.dtype == torch.float32
-            and self.padding_mode == "zeros"
-            and isinstance(self.padding, tuple)
-            and torch.backends.mkldnn.is_available()
-            and not torch.compiler.is_compiling()  # torch.compile cannot trace the oneDNN call
-        ):
-            return torch.mkldnn_convolution(input, weight, bias, self.padding, self.stride, self.dilation, self.groups)
-        return super()._conv_forward(input, weight, bias)
+        if self.padding_mode != "zeros" or not isinstance(self.padding, tuple):
+            return super()._conv_forward(input, weight, bias)
+        if self.out_channels == 1 and _is_same_3x3x3(self):
+            return _one_channel_conv3d(input, weight, bias)
+        return conv3d(input, weight, bias, self.padding, self.stride, self.dilation, self.groups)
 
 
 # Per axis, a 3-tap kernel over a nearest x2 upsampling is two 2-tap kernels over the input:
@@ -56,7 +81,7 @@ def upsampled_conv3d(x: torch.Tensor, conv: nn.Conv3d) -> torch.Tensor:
     taps = _PHASE_TAPS.to(conv.weight)
     weight = torch.einsum("aik,bjl,cmn,oqkln->abcoqijm", taps, taps, taps, conv.weight).flatten(0, 3)
     bias = conv.bias.repeat(8) if conv.bias is not None else None
-    phases = conv._conv_forward(x, weight, bias).unflatten(1, (2, 2, 2, out_channels))  # [B, 2, 2, 2, O, d+1, h+1, w+1]
+    phases = conv3d(x, weight, bias, (1, 1, 1)).unflatten(1, (2, 2, 2, out_channels))  # [B, 2, 2, 2, O, d+1, h+1, w+1]
     # Channels-last in, channels-last out, so the layers after it keep oneDNN's layout.
     last = x.is_contiguous(memory_format=torch.channels_last_3d) and not x.is_contiguous()
     if last:
