@@ -3,7 +3,7 @@
 # (and loses nothing measurable: the true masks' hull carved at 32^3 and upsampled scores the
 # same IoU as the one carved at 64^3 on randomly posed shapes, 0.741 against 0.740).
 # The lifted statistics go to the decoder unprojected: its first convolution mixes them anyway.
-# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.771
+# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.777
 # after these 12 epochs against 0.740 for the visual hull from the true masks.
 base: recon_lift
 description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
@@ -23,7 +23,8 @@ model:
     # the views agree on. Measured (1000 samples, 64 px, 64^3, batch 8): val IoU after epoch 5
     # rose from 0.41 with [mean, max] to 0.67 with [min, max, mean].
     # intervals: each view also predicts, per pixel, whether its ray hits the object (supervised
-    # by the target's silhouette) and where it enters and leaves it; see the lift fuser.
+    # by the target's silhouette) and where it enters and leaves it, inside the span the
+    # predicted hull leaves the ray; see the lift fuser.
     params: {resolution: 32, fusion: [min, max, mean], channels: null, intervals: true}
   decoder:
     type: unet3d
