@@ -84,21 +84,52 @@ def upsampled_conv3d(x: torch.Tensor, conv: nn.Conv3d) -> torch.Tensor:
     phases = conv3d(x, weight, bias, (1, 1, 1)).unflatten(1, (2, 2, 2, out_channels))  # [B, 2, 2, 2, O, d+1, h+1, w+1]
     # Channels-last in, channels-last out, so the layers after it keep oneDNN's layout.
     last = x.is_contiguous(memory_format=torch.channels_last_3d) and not x.is_contiguous()
+    return _Interleave.apply(phases, last)
+
+
+_PHASES = [(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)]
+
+
+def _windows(phases: torch.Tensor) -> list[torch.Tensor]:
+    """Each phase's ``[B, O, d, h, w]`` of ``[B, 2, 2, 2, O, d+1, h+1, w+1]``: phase p of an axis reads index i + p."""
+    d, h, w = (side - 1 for side in phases.shape[-3:])
+    return [phases[:, a, b, c, :, a:a + d, b:b + h, c:c + w] for a, b, c in _PHASES]
+
+
+def _slots(fine: torch.Tensor, last: bool) -> list[torch.Tensor]:
+    """Each phase's ``[B, O, d, h, w]`` view of a grid ``[B, O, 2d, 2h, 2w]`` laid out as ``last`` says."""
+    b, o, d, h, w = fine.shape[0], fine.shape[1], *(side // 2 for side in fine.shape[2:])
     if last:
-        out = x.new_empty(batch, d, 2, h, 2, w, 2, out_channels, dtype=phases.dtype)
-    else:
-        out = x.new_empty(batch, out_channels, d, 2, h, 2, w, 2, dtype=phases.dtype)
-    for a in (0, 1):
-        for b in (0, 1):
-            for c in (0, 1):
-                window = phases[:, a, b, c, :, a:a + d, b:b + h, c:c + w]
-                if last:
-                    out[:, :, a, :, b, :, c] = window.permute(0, 2, 3, 4, 1)
-                else:
-                    out[:, :, :, a, :, b, :, c] = window
-    if last:
-        return out.reshape(batch, 2 * d, 2 * h, 2 * w, out_channels).permute(0, 4, 1, 2, 3)
-    return out.reshape(batch, out_channels, 2 * d, 2 * h, 2 * w)
+        split = fine.permute(0, 2, 3, 4, 1).view(b, d, 2, h, 2, w, 2, o)
+        return [split[:, :, a, :, p, :, c].permute(0, 4, 1, 2, 3) for a, p, c in _PHASES]
+    split = fine.view(b, o, d, 2, h, 2, w, 2)
+    return [split[:, :, :, a, :, p, :, c] for a, p, c in _PHASES]
+
+
+class _Interleave(torch.autograd.Function):
+    """The 8 phases ``[B, 2, 2, 2, O, d+1, h+1, w+1]`` to the grid ``[B, O, 2d, 2h, 2w]``, with its own
+    backward: autograd's for eight slice copies fills and sums eight phase-sized gradients, a
+    quarter of the CPU pipeline's decoder backward (measured with torch.profiler); this fills one."""
+
+    @staticmethod
+    def forward(ctx, phases: torch.Tensor, last: bool) -> torch.Tensor:
+        ctx.last, ctx.shape, ctx.stride = last, phases.shape, phases.stride()
+        b, o = phases.shape[0], phases.shape[4]
+        d, h, w = (2 * (side - 1) for side in phases.shape[-3:])
+        fine = torch.empty(b, o, d, h, w, dtype=phases.dtype, device=phases.device,
+                           memory_format=torch.channels_last_3d if last else torch.contiguous_format)
+        for slot, window in zip(_slots(fine, last), _windows(phases)):
+            slot.copy_(window)
+        return fine
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        grad = grad.contiguous(memory_format=torch.channels_last_3d if ctx.last else torch.contiguous_format)
+        # In the convolution's own layout, so its backward takes the gradient without a copy.
+        grad_phases = grad.new_empty_strided(ctx.shape, ctx.stride).zero_()
+        for window, slot in zip(_windows(grad_phases), _slots(grad, ctx.last)):
+            window.copy_(slot)
+        return grad_phases, None
 
 
 class UpsamplingSequential(nn.Sequential):
