@@ -76,7 +76,6 @@ def upsampled_conv3d(x: torch.Tensor, conv: nn.Conv3d) -> torch.Tensor:
     all 8 in one convolution of 8x the output channels, then interleaved. Exact up to float
     rounding (the zero padding of the upsampled grid is the zero padding of ``x``), at 8/27 of
     the multiply-adds, and on CPU oneDNN runs the wider convolution several times faster."""
-    batch, _, d, h, w = x.shape
     out_channels = conv.out_channels
     taps = _PHASE_TAPS.to(conv.weight)
     weight = torch.einsum("aik,bjl,cmn,oqkln->abcoqijm", taps, taps, taps, conv.weight).flatten(0, 3)
@@ -108,8 +107,9 @@ def _slots(fine: torch.Tensor, last: bool) -> list[torch.Tensor]:
 
 class _Interleave(torch.autograd.Function):
     """The 8 phases ``[B, 2, 2, 2, O, d+1, h+1, w+1]`` to the grid ``[B, O, 2d, 2h, 2w]``, with its own
-    backward: autograd's for eight slice copies fills and sums eight phase-sized gradients, a
-    quarter of the CPU pipeline's decoder backward (measured with torch.profiler); this fills one."""
+    backward: autograd's for eight slice copies fills and sums eight phase-sized gradients (in a
+    torch.profiler run of the CPU pipeline's training step, the fills alone took about as long as
+    the convolution's backward); this fills one."""
 
     @staticmethod
     def forward(ctx, phases: torch.Tensor, last: bool) -> torch.Tensor:
