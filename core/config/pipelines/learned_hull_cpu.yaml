@@ -14,3 +14,4 @@ model:
     params: {resolution: 32, fusion: [min, max, mean], channels: null, sampling: nearest, intervals: false}
 train:
   epochs: 12
+  batch_size: 8  # as measured (recon_lift_cpu moved to 4 after; not rerun here)
