@@ -256,7 +256,7 @@ def hull_intervals(hits: torch.Tensor, views: Sequence[str]) -> tuple[torch.Tens
     r = hits.shape[-1]
     hull = None
     for i, view in enumerate(views):
-        extruded = camera_to_grid(hits[..., i, :, :, None].expand(*hits.shape[:-3], r, r, r), view)
+        extruded = lift(hits[..., i, :, :], view, r)  # already at the grid's pixels: a strided extrusion
         hull = extruded if hull is None else hull & extruded
     rays = [ray_intervals(hull, view) for view in views]
     return tuple(torch.stack([ray[k] for ray in rays], dim=-3) for k in range(3))

@@ -32,9 +32,10 @@ def _one_channel_conv3d(input: torch.Tensor, weight: torch.Tensor, bias) -> torc
 
     oneDNN runs a convolution to a single channel far below its speed for a few channels, so the
     three depth taps are computed as three channels of a 1x3x3 convolution and summed shifted
-    along depth: out[d] = tap0[d-1] + tap1[d] + tap2[d+1]. Measured on this project's CPU (one
-    thread, batch 1 to 8, 32^3 and 64^3, 4 input channels): 1.7-3x faster forward, 1.2-4x with
-    the backward.
+    along depth: out[d] = tap0[d-1] + tap1[d] + tap2[d+1]. A one-off timing on this project's
+    CPU (one thread beside two trainings, batch 1 to 8, 32^3 and 64^3, 4 input channels) gave
+    1.7-3x faster forward and 1.2-4x with the backward; ``bench/decoder_kernels.py`` times it in
+    the paper's decoder.
     """
     taps = conv3d(input, weight[0].transpose(0, 1)[:, :, None], None, (0, 1, 1))  # [B, 3, D, H, W]
     out = taps[:, 1] + F.pad(taps[:, 0, :-1], (0, 0, 0, 0, 1, 0)) + F.pad(taps[:, 2, 1:], (0, 0, 0, 0, 0, 1))
@@ -74,8 +75,9 @@ def upsampled_conv3d(x: torch.Tensor, conv: nn.Conv3d) -> torch.Tensor:
     """``conv(F.interpolate(x, scale_factor=2, mode="nearest"))`` for a 3x3x3 ``conv`` of padding 1,
     without the upsampled copy: each of the 8 output phases is a 2x2x2 convolution of ``x``,
     all 8 in one convolution of 8x the output channels, then interleaved. Exact up to float
-    rounding (the zero padding of the upsampled grid is the zero padding of ``x``), at 8/27 of
-    the multiply-adds, and on CPU oneDNN runs the wider convolution several times faster."""
+    rounding (the zero padding of the upsampled grid is the zero padding of ``x``), at about 8/27
+    of the multiply-adds (8 taps for each of 8 phases on ``(n+1)^3`` points, against 27 taps on
+    ``(2n)^3``), and on CPU oneDNN runs the wider convolution faster (``bench/decoder_kernels.py``)."""
     out_channels = conv.out_channels
     taps = _PHASE_TAPS.to(conv.weight)
     weight = torch.einsum("aik,bjl,cmn,oqkln->abcoqijm", taps, taps, taps, conv.weight).flatten(0, 3)
