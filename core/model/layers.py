@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -56,7 +58,13 @@ class Conv3d(nn.Conv3d):
 
 # Per axis, a 3-tap kernel over a nearest x2 upsampling is two 2-tap kernels over the input:
 # output 2i reads inputs (i-1, i) with taps (k0, k1 + k2), output 2i+1 reads (i, i+1) with (k0 + k1, k2).
-_PHASE_TAPS = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 1.0, 1.0]], [[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]])  # [phase, tap, k]
+_PHASE_TAPS = ((1.0, 0.0, 0.0), (0.0, 1.0, 1.0)), ((1.0, 1.0, 0.0), (0.0, 0.0, 1.0))  # [phase, tap, k]
+
+
+@functools.cache
+def _phase_taps(device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    # Made once per device: a copy to a GPU on every call would be a host-to-device transfer.
+    return torch.tensor(_PHASE_TAPS, device=device, dtype=dtype)
 
 
 def _is_nearest_x2(module: nn.Module) -> bool:
@@ -79,7 +87,7 @@ def upsampled_conv3d(x: torch.Tensor, conv: nn.Conv3d) -> torch.Tensor:
     of the multiply-adds (8 taps for each of 8 phases on ``(n+1)^3`` points, against 27 taps on
     ``(2n)^3``), and on CPU oneDNN runs the wider convolution faster (``bench/decoder_kernels.py``)."""
     out_channels = conv.out_channels
-    taps = _PHASE_TAPS.to(conv.weight)
+    taps = _phase_taps(conv.weight.device, conv.weight.dtype)
     weight = torch.einsum("aik,bjl,cmn,oqkln->abcoqijm", taps, taps, taps, conv.weight).flatten(0, 3)
     bias = conv.bias.repeat(8) if conv.bias is not None else None
     phases = conv3d(x, weight, bias, (1, 1, 1)).unflatten(1, (2, 2, 2, out_channels))  # [B, 2, 2, 2, O, d+1, h+1, w+1]
