@@ -11,6 +11,8 @@ depth]`` is the grid seen from the camera, with depth 0 the slice nearest to the
 
 from __future__ import annotations
 
+import functools
+import itertools
 import re
 from dataclasses import dataclass
 from typing import Iterable, Optional, Sequence
@@ -117,6 +119,76 @@ def camera_to_grid(volume, view: str):
     flipped = _flip(volume, [lead + d for d, s in enumerate(v.signs) if s < 0])
     inverse = np.argsort(v.axes)
     return _permute(flipped, list(range(lead)) + [lead + int(a) for a in inverse])
+
+
+def _turn_image(a, op: tuple[bool, bool, bool]):
+    """``a[..., H, W]`` transposed, then flipped along rows, then along columns, as ``op`` says."""
+    transpose, rows, cols = op
+    if transpose:
+        a = np.swapaxes(a, -1, -2) if isinstance(a, np.ndarray) else a.transpose(-1, -2)
+    return _flip(a, [d for d, f in ((a.ndim - 2, rows), (a.ndim - 1, cols)) if f])
+
+
+@dataclass(frozen=True)
+class Symmetry:
+    """A rotation or reflection of the cube (a signed permutation of the world axes) that maps a
+    set of views onto itself: the turned object's view ``i`` is the original's view ``sources[i]``,
+    its image turned by ``image_ops[i]`` (:func:`view_symmetries` finds them)."""
+
+    axes: tuple[int, int, int]  # the turned object's axis a is the original's axis axes[a] ...
+    signs: tuple[int, int, int]  # ... times signs[a]
+    sources: tuple[int, ...] = ()
+    image_ops: tuple[tuple[bool, bool, bool], ...] = ()
+
+    def grid(self, volume):
+        """Grids ``[..., R, R, R]`` (numpy or torch) turned: the object's voxels where the turn puts them."""
+        lead = volume.ndim - 3
+        turned = _permute(volume, list(range(lead)) + [lead + a for a in self.axes])
+        return _flip(turned, [lead + a for a in range(3) if self.signs[a] < 0])
+
+    def points(self, points: np.ndarray) -> np.ndarray:
+        """World points ``[P, 3]`` turned (the cube is centred at the origin)."""
+        return points[:, list(self.axes)] * np.asarray(self.signs, dtype=points.dtype)
+
+    def views(self, images):
+        """Per-view images ``[V, ..., H, W]`` (numpy or torch, in the set's order) as the turned object's views."""
+        turned = [_turn_image(images[src], op) for src, op in zip(self.sources, self.image_ops)]
+        return np.stack(turned) if isinstance(images, np.ndarray) else torch.stack(turned)
+
+
+@functools.cache
+def view_symmetries(views: tuple[str, ...]) -> tuple[Symmetry, ...]:
+    """Every turn of the cube that keeps up (+z) up and under which the views ``views`` see the
+    turned object as some of them saw the original (each from the same side, so each pixel sees
+    the same surface point), the identity first: for the five views, the 8 symmetries of the
+    square about z; for the front view alone, the identity and the mirror in x.
+
+    A scene turned so is another scene of the same kind, seen by the same cameras (a mirrored one
+    is lit by the mirrored light), so the views, the grid and the points can be turned together
+    with no rendering. Up stays up because scenes are not symmetric in it: the generator lights
+    from above and stands unposed shapes upright. Found by trying the 8 such turns on an irregular
+    grid, in the views' own camera frames, so this holds for any table of orthographic cameras.
+    """
+    views = check_views(views)
+    unknown = [v for v in views if v not in VIEWS]
+    if unknown:
+        raise ViewError(f"view {unknown[0]!r} has no camera in the geometry's table, so no turn of the cube is known "
+                        f"to map it onto a view; the table knows {', '.join(VIEW_NAMES)}")
+    probe = np.random.default_rng(0).random((5, 5, 5)) > 0.5  # no symmetry of its own: one match per view
+    cameras = [np.moveaxis(grid_to_camera(probe, u), -1, 0) for u in views]  # [depth, row, col]
+    found = []
+    for axes in ((0, 1, 2), (1, 0, 2)):
+        for signs in itertools.product((1, -1), (1, -1), (1,)):
+            turned = Symmetry(axes, signs).grid(probe)
+            matches = []
+            for v in views:
+                seen = np.moveaxis(grid_to_camera(turned, v), -1, 0)
+                matches.append(next(((i, op) for i, camera in enumerate(cameras)
+                                     for op in itertools.product((False, True), repeat=3)
+                                     if np.array_equal(_turn_image(camera, op), seen)), None))
+            if all(matches):
+                found.append(Symmetry(axes, signs, tuple(i for i, _ in matches), tuple(op for _, op in matches)))
+    return tuple(sorted(found, key=lambda t: (t.axes, t.signs) != ((0, 1, 2), (1, 1, 1))))
 
 
 def project_mask(voxels: np.ndarray, view: str) -> np.ndarray:

@@ -106,6 +106,43 @@ def test_background_swap_keeps_the_object(root):
     assert not torch.equal(out[~inside], raw[~inside])
 
 
+def test_symmetries_turn_views_voxels_and_points_together(root):
+    from recon.core.geometry import project_mask, resize_mask, view_symmetries
+
+    def on_grid(grid, points):
+        index = np.clip(np.floor((points.numpy() + 0.5) * grid.shape[0]).astype(int), 0, grid.shape[0] - 1)
+        return grid[tuple(index.T)].mean()
+
+    def agreement(grid, masks, views):
+        return [(project_mask(grid, v) == resize_mask(masks[i].numpy(), grid.shape[0])).mean() for i, v in enumerate(views)]
+
+    plain = MultiViewDataset(root, "train", load_points=True)
+    turned = MultiViewDataset(root, "train", augment=AugmentSpec.model_validate({"symmetries": {"p": 1.0}}),
+                              load_points=True)
+    torch.manual_seed(0)
+    items = [turned[i % len(turned)] for i in range(16)]
+    moved = 0
+    for item in items:
+        original = plain.ids.index(item["id"])
+        before = plain[original]
+        grid = item["voxels"].numpy() > 0.5
+        moved += not torch.equal(item["voxels"], before["voxels"])
+        # The masks the renderer drew agree with the turned grid as well as the originals with theirs.
+        assert min(agreement(grid, item["masks"], item["views"])) >= \
+            min(agreement(before["voxels"].numpy() > 0.5, before["masks"], before["views"])) - 1e-9
+        # The surface points fall in occupied voxels of the turned grid as often as in the original's.
+        assert on_grid(grid, item["points"]) == on_grid(before["voxels"].numpy() > 0.5, before["points"]) > 0.3
+        assert sorted(item["images"].flatten().tolist()) == sorted(before["images"].flatten().tolist())
+    assert moved >= 8  # 7 of the 8 turns move a sample
+    assert len(view_symmetries(tuple(plain.views))) == 8
+
+
+def test_symmetries_need_the_tables_views(root):
+    spec = AugmentSpec.model_validate({"symmetries": {"p": 0.5}})
+    with pytest.raises(DataError, match="data.augment.symmetries: view 'r2n2_00' has no camera"):
+        MultiViewDataset(root, "train", views=["front", "r2n2_00"], augment=spec)
+
+
 def test_augment_spec_rejects_typos():
     with pytest.raises(Exception, match="extra"):
         AugmentSpec.model_validate({"rotaton": {"p": 1}})

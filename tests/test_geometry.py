@@ -1,12 +1,14 @@
 """The view geometry of CONVENTIONS.md."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
 
 from recon.core.geometry import (
     VIEW_NAMES, ViewError, camera_to_grid, check_views, extrude, grid_to_camera, interval_volume, project_mask,
-    hull_intervals, ray_intervals, visual_hull, world_to_image, voxel_centres,
+    hull_intervals, ray_intervals, view_symmetries, visual_hull, world_to_image, voxel_centres,
 )
 
 
@@ -137,3 +139,65 @@ def test_a_sharp_soft_interval_is_the_exact_one():
         exact = interval_volume(hit, near, far, view)
         soft = interval_volume(hit.float(), near, far, view, sharpness=50.0)
         assert float((soft - exact.float()).abs().max()) < 1e-6
+
+
+def test_view_symmetries_are_the_turns_that_keep_up_up():
+    turns = view_symmetries(VIEW_NAMES)
+    assert len(turns) == 8 and (turns[0].axes, turns[0].signs) == ((0, 1, 2), (1, 1, 1))
+    assert all(t.axes[2] == 2 and t.signs[2] == 1 for t in turns)
+    assert sorted(turns[0].sources) == list(range(5))
+    # The front view alone: only the mirror in x maps it onto itself and keeps up up.
+    assert [(t.axes, t.signs) for t in view_symmetries(("front",))] == [((0, 1, 2), (1, 1, 1)), ((0, 1, 2), (-1, 1, 1))]
+    with pytest.raises(ViewError, match="'r2n2_00' has no camera in the geometry's table"):
+        view_symmetries(("front", "r2n2_00"))
+
+
+def test_a_turned_sample_is_what_the_renderer_draws_of_the_turned_scene():
+    """For the turns that are rotations, render the scene turned (pose and light), and compare
+    with the views turned by the symmetry: the same pixels, the same colours."""
+    from recon.core.data.pose import Pose
+    from recon.core.data.render import random_appearance, render_view
+    from recon.core.data.shapes import random_shape
+    rng = np.random.default_rng(3)
+    shape, look = random_shape("prism", rng), random_appearance(rng)
+    angle = rng.uniform(0, np.pi)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    pose = Pose(np.r_[np.cos(angle / 2), np.sin(angle / 2) * axis], 0.8, np.array([0.05, -0.1, 0.02]))
+
+    def render(pose, look):
+        views = [render_view(shape, pose, look, v, 24, np.random.default_rng(0)) for v in VIEW_NAMES]
+        return np.stack([v[0] for v in views]).transpose(0, 3, 1, 2), np.stack([v[1] for v in views])
+
+    images, masks = render(pose, look)
+    rotations = 0
+    for turn in view_symmetries(VIEW_NAMES):
+        matrix = np.zeros((3, 3))
+        matrix[range(3), turn.axes] = turn.signs
+        if np.linalg.det(matrix) < 0:
+            continue  # a mirror: no pose draws it
+        rotations += 1
+        half = np.arctan2(matrix[1, 0], matrix[0, 0]) / 2  # a turn about z
+        w, x, y, z = pose.quaternion
+        q = np.array([np.cos(half) * w - np.sin(half) * z, np.cos(half) * x - np.sin(half) * y,
+                      np.cos(half) * y + np.sin(half) * x, np.cos(half) * z + np.sin(half) * w])
+        turned_pose = Pose(q, pose.scale, matrix @ pose.translation)
+        np.testing.assert_allclose(turned_pose.rotation, matrix @ pose.rotation, atol=1e-12)
+        turned_look = dataclasses.replace(look, light=tuple(matrix @ np.asarray(look.light)))
+        drawn_images, drawn_masks = render(turned_pose, turned_look)
+        np.testing.assert_array_equal(turn.views(masks), drawn_masks)
+        inside = np.repeat(drawn_masks[:, None] > 0, 3, axis=1)  # backgrounds are drawn at random
+        assert np.abs(turn.views(images)[inside].astype(int) - drawn_images[inside]).max() <= 1
+    assert rotations == 4
+
+
+def test_a_turned_grid_and_its_points_move_together(grid):
+    points = (np.argwhere(grid) + 0.5) / grid.shape[0] - 0.5
+    for turn in view_symmetries(VIEW_NAMES):
+        turned = turn.grid(grid)
+        index = np.floor((turn.points(points) + 0.5) * grid.shape[0]).astype(int)
+        assert turned[tuple(index.T)].all() and turned.sum() == grid.sum()
+        torch.testing.assert_close(turn.grid(torch.from_numpy(grid)), torch.from_numpy(np.ascontiguousarray(turned)))
+        for i, view in enumerate(VIEW_NAMES):
+            seen = turn.views(np.stack([project_mask(grid, v) for v in VIEW_NAMES]))[i]
+            np.testing.assert_array_equal(seen, project_mask(turned, view))

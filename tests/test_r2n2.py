@@ -190,6 +190,14 @@ def test_training_draws_random_renderings_and_backgrounds(fixture_root):
     assert len(set(drawn)) > 1 and all(len(set(d)) == 3 for d in drawn)
 
 
+def test_symmetries_are_refused_for_perspective_views(fixture_root):
+    root, _ = fixture_root
+    spec = spec_for(root, "data.image_size=32", "data.augment.symmetries.p=1.0")
+    with pytest.raises(DataError, match="r2n2_shapenet's views are perspective cameras with no such turns"):
+        open_split(spec, root, "train", augment=True)
+    assert len(open_split(spec, root, "test")) > 0  # not augmented: nothing to refuse
+
+
 def test_view_count_and_views_must_agree(fixture_root):
     root, _ = fixture_root
     spec = load_pipeline("enhanced_pix2vox_shapenet", [f"data.root={root}", "data.source.params.views=3"])

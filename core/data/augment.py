@@ -1,6 +1,7 @@
-"""Training-time augmentation of the views, as configured by :class:`AugmentSpec`.
+"""Training-time augmentation of the samples, as configured by :class:`AugmentSpec`.
 
-Each view is augmented on its own, its mask moving with it through the geometric transforms.
+A whole sample may be turned by a symmetry of its views (:meth:`Augmenter.turn`); then each view
+is augmented on its own, its mask moving with it through the geometric transforms.
 All randomness comes from one ``torch.Generator`` (the global one when None, which a DataLoader
 seeds per worker from ``torch.manual_seed``), so a run is repeatable.
 """
@@ -14,6 +15,7 @@ import torch
 from torchvision.transforms.v2 import InterpolationMode
 from torchvision.transforms.v2 import functional as F
 
+from ..geometry import view_symmetries
 from .render import background
 from .spec import AugmentSpec
 
@@ -29,6 +31,17 @@ def _happens(g: torch.Generator | None, p: float) -> bool:
 class Augmenter:
     def __init__(self, spec: AugmentSpec):
         self.spec = spec
+
+    def turn(self, views: tuple[str, ...], images: torch.Tensor, masks: torch.Tensor, voxels: np.ndarray,
+             points: np.ndarray, generator: torch.Generator | None = None):
+        """The whole sample turned by a random symmetry of its views (``symmetries``): images
+        ``[V, 3, H, W]``, masks ``[V, H, W]``, voxels ``[R, R, R]`` and points ``[P, 3]``, in that order."""
+        if not _happens(generator, self.spec.symmetries.p):
+            return images, masks, voxels, points
+        turns = view_symmetries(views)
+        turn = turns[int(torch.randint(len(turns), (), generator=generator))]
+        return (turn.views(images).contiguous(), turn.views(masks).contiguous(),
+                np.ascontiguousarray(turn.grid(voxels)), turn.points(points))
 
     def __call__(self, images: torch.Tensor, masks: torch.Tensor,
                  generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:

@@ -15,7 +15,7 @@ import torch
 from torch.utils.data import Dataset
 
 from ..errors import DataError
-from ..geometry import VIEW_NAMES, ViewError, check_views
+from ..geometry import VIEW_NAMES, ViewError, check_views, view_symmetries
 from . import layout
 from .augment import Augmenter
 from .spec import AugmentSpec
@@ -55,6 +55,11 @@ class MultiViewDataset(Dataset):
         except ViewError as e:
             raise DataError(f"{self.root}: {e}") from e
         self.augment = Augmenter(augment) if augment is not None and augment.enabled else None
+        if self.augment is not None and augment.symmetries.p > 0:
+            try:
+                view_symmetries(self.views)
+            except ViewError as e:
+                raise DataError(f"data.augment.symmetries: {e}") from e
         self.image_size = image_size
         self.load_points = load_points
 
@@ -88,14 +93,16 @@ class MultiViewDataset(Dataset):
         images = torch.from_numpy(np.stack([self._resize(sample.images[v], False) for v in self.views]))
         images = images.permute(0, 3, 1, 2).contiguous()
         masks = torch.from_numpy(np.stack([self._resize(sample.masks[v], True) > 127 for v in self.views]))
+        voxels, points = sample.voxels, sample.points
         if self.augment is not None:
+            images, masks, voxels, points = self.augment.turn(self.views, images, masks, voxels, points)
             images, masks = self.augment(images, masks)
         return {
             "id": sid,
             "images": normalize(images),
             "masks": masks,
-            "voxels": torch.from_numpy(sample.voxels.astype(np.float32)),
-            "points": torch.from_numpy(sample.points),
+            "voxels": torch.from_numpy(voxels.astype(np.float32)),
+            "points": torch.from_numpy(points),
             "kind": str(sample.meta.get("kind", "unknown")),
             "views": self.views,
             "meta": sample.meta,

@@ -66,6 +66,12 @@ class ErasingAug(Strict):
     ratio: tuple[float, float] = (0.3, 3.3)
 
 
+class SymmetryAug(Strict):
+    p: float = Field(0.0, ge=0, le=1, description="probability per sample of turning the whole sample (views, "
+                     "voxels, points) by one of the symmetries of its view set that keep up up (the identity among "
+                     "them), drawn uniformly: 8 for the five views")
+
+
 class BackgroundSwapAug(Strict):
     p: float = Field(0.0, ge=0, le=1)
     kinds: list[str] = Field(default_factory=lambda: list(BACKGROUND_KINDS))
@@ -81,12 +87,16 @@ class BackgroundSwapAug(Strict):
 
 
 class AugmentSpec(Strict):
-    """Training-time image augmentation, applied to each view independently (with its mask).
+    """Training-time augmentation. ``symmetries`` turns a whole sample (its views, voxels and
+    points together, exactly: see :func:`recon.core.geometry.view_symmetries`); the others apply
+    to each view independently (with its mask).
 
     Every probability defaults to 0: nothing changes unless the pipeline asks. Geometric
-    transforms (rotation, affine, crop) move the silhouette off the camera geometry that
-    camera-aware stages assume; use them mildly.
+    transforms of single views (rotation, affine, crop) move the silhouette off the camera
+    geometry that camera-aware stages assume; use them mildly.
     """
+
+    symmetries: SymmetryAug = Field(default_factory=SymmetryAug)
 
     rotation: RotationAug = Field(default_factory=RotationAug)
     affine: AffineAug = Field(default_factory=AffineAug)

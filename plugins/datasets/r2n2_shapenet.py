@@ -316,6 +316,9 @@ class R2N2Source(DatasetSource):
         models = index_split(read_taxonomy(taxonomy_file), split, renderings, voxels, self.params.views,
                              self.params.skip_missing)
         spec = self.data.augment
+        if augment and spec.symmetries.p > 0:
+            raise DataError("data.augment.symmetries turns samples seen by the geometry table's orthographic views; "
+                            "r2n2_shapenet's views are perspective cameras with no such turns: set it to 0")
         return R2N2Dataset(models, self.params.views, train=split == "train", params=self.params,
                            image_size=self.data.image_size, resolution=self.data.resolution,
                            augmenter=Augmenter(spec) if augment and spec.enabled else None)

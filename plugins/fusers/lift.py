@@ -52,7 +52,7 @@ class LiftParams(Params):
     interval_weight: float = Field(1.0, ge=0, description="weight of the intervals' loss terms in training")
     sharpness: float = Field(4.0, gt=0, description="slope of the soft interval's edges, per voxel")
     depth_head: int = Field(0, ge=0, description="with intervals: hidden channels of a 2D head that corrects the entry "
-                            "and exit logits from the view's maps and the hull's span along its rays; 0: none")
+                            "and exit maps from the view's maps and the hull's span along its rays; 0: none")
 
 
 def _without_camera(views) -> list[str]:
@@ -182,7 +182,7 @@ class LiftFuser(Fuser):
 
 def _pairwise_distances(volumes: torch.Tensor) -> torch.Tensor:
     """``[B, V, C, ...]`` to ``[B, V(V-1)/2, ...]``: per voxel, each pair of views' mean squared
-    difference of features. A lit, textured surface looks alike in the views that see it, so a
+    difference of features. A diffusely lit, textured surface looks alike in the views that see it, so a
     voxel where two views' features agree is likely on the surface both see: the cue of
     photo-consistency (voxel colouring), which the per-view statistics above cannot express."""
     v = volumes.shape[1]
@@ -191,8 +191,9 @@ def _pairwise_distances(volumes: torch.Tensor) -> torch.Tensor:
 
 def _depth_head(channels: int, hidden: int) -> nn.Sequential:
     """A view's maps and its rays' hull interval (inside, low, high) to corrections of the entry
-    and exit logits; dilations give it a view of the whole silhouette at 32 px. Its last layer
-    starts at zero, so a fresh head leaves the encoder's own logits as they are."""
+    and exit maps: a view cannot see how deep the hull is along its rays, this head can. Its
+    dilations reach across a 32 px silhouette; its last layer starts at zero, so a fresh head
+    leaves the encoder's own maps as they are."""
     head = nn.Sequential(
         nn.Conv2d(channels + 3, hidden, 3, padding=1), nn.ReLU(),
         nn.Conv2d(hidden, hidden, 3, padding=2, dilation=2), nn.ReLU(),
