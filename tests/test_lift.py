@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from recon.core import BuildContext, FeatureSpec, PipelineError, ShapeError, build_model, build_stage, load_pipeline
-from recon.core.geometry import VIEW_NAMES, VIEWS, extrude, hull_intervals, lift, ray_intervals, sampling_grid, visual_hull
+from recon.core import BuildContext, FeatureSpec, PipelineError, build_model, build_stage, load_pipeline
+from recon.core.geometry import VIEW_NAMES, extrude, hull_intervals, lift, ray_intervals, sampling_grid, visual_hull
 from recon.plugins.fusers.lift import _CARVED_AT_ZERO
 
 from test_geometry import solid_ball
@@ -106,38 +106,6 @@ def test_any_subset_and_order_of_views(fusion):
 def test_projection_and_statistics_set_the_channels():
     assert lift_fuser(map_channels=4, fusion=["mean", "max"]).out_spec == FeatureSpec("volume", 8, (16,))
     assert lift_fuser(map_channels=4, fusion=["mean", "max"], channels=6).out_spec == FeatureSpec("volume", 6, (16,))
-    # One channel per pair of the five views.
-    assert lift_fuser(map_channels=4, fusion=["min", "pairs"]).out_spec == FeatureSpec("volume", 4 + 10, (16,))
-
-
-def test_pairs_compare_what_two_views_see_at_each_voxel():
-    r = 8
-    # Each view's map holds, at every pixel, the grid index along the world axis its columns run on:
-    # front, back and top see x there, left and right see y.
-    maps = []
-    for name in VIEW_NAMES:
-        view = VIEWS[name]
-        cols = torch.arange(r, dtype=torch.float32) if view.col_sign > 0 else torch.arange(r - 1, -1, -1, dtype=torch.float32)
-        maps.append(cols.expand(r, r))
-    fuser = lift_fuser(map_channels=1, size=r, resolution=r, fusion=["pairs"])
-    pairs = fuser(torch.stack(maps)[None, :, None], VIEW_NAMES).fused[0]
-    i, j, _ = torch.meshgrid(*[torch.arange(r, dtype=torch.float32)] * 3, indexing="ij")
-    seen = {name: i if VIEWS[name].col_axis == 0 else j for name in VIEW_NAMES}
-    expected = [(seen[a] - seen[b]) ** 2 for n, a in enumerate(VIEW_NAMES) for b in VIEW_NAMES[n + 1:]]
-    torch.testing.assert_close(pairs, torch.stack(expected))
-    assert pairs[VIEW_NAMES.index("top") - 1].abs().max() == 0  # front and top agree everywhere
-
-
-def test_pairs_serve_the_pipelines_views_only():
-    fuser = lift_fuser(map_channels=4, size=8, resolution=8, fusion=["mean", "pairs"])
-    assert not fuser.any_views and lift_fuser(map_channels=4, fusion=["mean"]).any_views
-    with pytest.raises(ShapeError, match=r"a channel for each pair of the pipeline's views.*\(front, left, right, back, top\), got top, front"):
-        fuser(torch.randn(1, 2, 4, 8, 8), ("top", "front"))
-    ctx = BuildContext(("front",), 32, 16, FeatureSpec("spatial", 4, (16, 16)))
-    with pytest.raises(PipelineError, match="'pairs' compares views two by two, but the pipeline has one view"):
-        build_stage("fuser", {"type": "lift", "params": {"fusion": ["pairs"]}}, ctx)
-    with pytest.raises(PipelineError, match="'pairs' compares the features past the intervals' 3 channels"):
-        lift_fuser(map_channels=3, fusion=["pairs"], intervals=True)
 
 
 @pytest.mark.parametrize("stride, size, expected", [(1, 32, 32), (2, 32, 16), (4, 30, 8), (8, 64, 8)])
@@ -256,42 +224,23 @@ def test_depths_at_the_ends_of_the_hulls_span_carve_the_visual_hull():
 
 def test_wrong_intervals_cost_and_teach_the_encoder_maps():
     voxels = ball_grid(16)
-    maps = true_ray_maps(voxels, VIEW_NAMES)
-    # Rays the ball enters past the hull's own entry, where an earlier entry is a wrong one.
-    deeper = (maps[:, :, 0] > 0) & (maps[:, :, 1] > 0.01 - _CARVED_AT_ZERO)
-    maps[:, :, 1] -= 2.0  # every ray enters too early
-    maps.requires_grad_(True)
     fuser = lift_fuser(map_channels=3, intervals=True, interval_weight=0.5)
-    losses = fuser.auxiliary_losses(fuser(maps, VIEW_NAMES).aux, voxels)
-    assert float(losses["interval_depth"].detach()) > 1e-3  # the true maps cost under 1e-5
-    losses["interval_depth"].backward()
-    # Entry depths are pushed later (the gradient of the loss is negative); rays that miss get none.
-    assert deeper.sum() >= 50 and (maps.grad[:, :, 1][deeper] < 0).all()
-    assert (maps.grad[:, :, 1][maps[:, :, 0] < 0] == 0).all()
-
-
-def test_a_fresh_depth_head_changes_nothing_and_learns_from_the_hulls_span():
-    torch.manual_seed(0)
-    voxels = ball_grid(16)
-    maps = true_ray_maps(voxels, VIEW_NAMES, depth_maps=0.0)  # as a fresh encoder's: the same fraction everywhere
-    plain = lift_fuser(map_channels=3, fusion=["min"], intervals=True, sharpness=50.0)
-    fuser = lift_fuser(map_channels=3, fusion=["min"], intervals=True, sharpness=50.0, depth_head=8)
-    out = fuser(maps, VIEW_NAMES)
-    torch.testing.assert_close(out.fused, plain(maps, VIEW_NAMES).fused)
-    start = float(fuser.auxiliary_losses(out.aux, voxels)["interval_depth"].detach())
-    # The maps hold no depth, only the silhouettes: what the head learns it reads from them and the hull's span.
-    optimiser = torch.optim.Adam(fuser.depth_head.parameters(), lr=0.01)
-    for _ in range(40):
-        loss = fuser.auxiliary_losses(fuser(maps, VIEW_NAMES).aux, voxels)["interval_depth"]
-        optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
-    assert start > 0.01 and float(loss.detach()) < 0.5 * start
-
-
-def test_a_depth_head_needs_intervals():
-    with pytest.raises(PipelineError, match="depth_head: the head corrects the intervals' depths; set intervals: true"):
-        lift_fuser(map_channels=3, depth_head=8)
+    grads = []
+    for early in (2.0, 30.0):  # every ray enters too early, by 2 or by 30 of its hull's spans
+        maps = true_ray_maps(voxels, VIEW_NAMES)
+        # Rays the ball enters past the hull's own entry, where an earlier entry is a wrong one.
+        deeper = (maps[:, :, 0] > 0) & (maps[:, :, 1] > 0.01 - _CARVED_AT_ZERO)
+        maps[:, :, 1] -= early
+        maps.requires_grad_(True)
+        losses = fuser.auxiliary_losses(fuser(maps, VIEW_NAMES).aux, voxels)
+        assert float(losses["interval_depth"].detach()) > 1e-3  # the true maps cost under 1e-5
+        losses["interval_depth"].backward()
+        # Entry depths are pushed later (the gradient of the loss is negative); rays that miss get none.
+        assert deeper.sum() >= 50 and (maps.grad[:, :, 1][deeper] < 0).all()
+        assert (maps.grad[:, :, 1][maps[:, :, 0] < 0] == 0).all()
+        grads.append(maps.grad[:, :, 1][deeper])
+    # However far off, the pull is the same: the depths do not saturate (a sigmoid's would vanish).
+    torch.testing.assert_close(grads[1], grads[0])
 
 
 def test_intervals_need_three_encoder_channels():
