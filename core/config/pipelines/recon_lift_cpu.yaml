@@ -3,7 +3,7 @@
 # (and loses nothing measurable: the true masks' hull carved at 32^3 and upsampled scores the
 # same IoU as the one carved at 64^3 on randomly posed shapes, 0.741 against 0.740).
 # The lifted statistics go to the decoder unprojected: its first convolution mixes them anyway.
-# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.785
+# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.791
 # after these 12 epochs against 0.740 for the visual hull from the true masks.
 base: recon_lift
 description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
