@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from recon.core import BuildContext, FeatureSpec, PipelineError, build_model, build_stage, load_pipeline
-from recon.core.geometry import VIEW_NAMES, extrude, hull_intervals, lift, ray_intervals, sampling_grid, visual_hull
+from recon.core import BuildContext, FeatureSpec, PipelineError, ShapeError, build_model, build_stage, load_pipeline
+from recon.core.geometry import VIEW_NAMES, VIEWS, extrude, hull_intervals, lift, ray_intervals, sampling_grid, visual_hull
 from recon.plugins.fusers.lift import _CARVED_AT_ZERO
 
 from test_geometry import solid_ball
@@ -279,3 +279,49 @@ def test_training_adds_the_interval_terms_and_logs_them(tiny_data, tmp_path):
     # The logged loss is the pipeline's composite loss plus the fuser's terms (weight 1).
     composite = 0.3 * parts["bce"] + 0.3 * parts["dice"] + 0.2 * parts["focal"] + 0.2 * parts["iou"]
     assert abs(record["loss"] - composite - parts["interval_hit"] - parts["interval_depth"]) < 1e-4
+
+
+def test_pairs_compare_what_two_views_see_at_each_voxel():
+    r = 8
+    # Each view's map holds, at every pixel, the grid index along the world axis its columns run on:
+    # front, back and top see x there, left and right see y.
+    maps = []
+    for name in VIEW_NAMES:
+        view = VIEWS[name]
+        cols = torch.arange(r, dtype=torch.float32) if view.col_sign > 0 else torch.arange(r - 1, -1, -1, dtype=torch.float32)
+        maps.append(cols.expand(r, r))
+    fuser = lift_fuser(map_channels=1, size=r, resolution=r, fusion=["pairs"])
+    assert fuser.out_spec == FeatureSpec("volume", 10, (r,))  # one channel per pair of the five views
+    pairs = fuser(torch.stack(maps)[None, :, None], VIEW_NAMES).fused[0]
+    i, j, _ = torch.meshgrid(*[torch.arange(r, dtype=torch.float32)] * 3, indexing="ij")
+    seen = {name: i if VIEWS[name].col_axis == 0 else j for name in VIEW_NAMES}
+    expected = [(seen[a] - seen[b]) ** 2 for n, a in enumerate(VIEW_NAMES) for b in VIEW_NAMES[n + 1:]]
+    torch.testing.assert_close(pairs, torch.stack(expected))
+    assert pairs[VIEW_NAMES.index("top") - 1].abs().max() == 0  # front and top agree everywhere
+
+
+def test_pairs_compare_the_channels_asked_and_serve_the_pipelines_views_only():
+    features = torch.randn(1, 5, 6, 8, 8)
+    last = lift_fuser(map_channels=6, size=8, resolution=8, fusion=["pairs"], pair_channels=2)
+    torch.testing.assert_close(last(features, VIEW_NAMES).fused,
+                               lift_fuser(map_channels=2, size=8, resolution=8, fusion=["pairs"])(features[:, :, 4:], VIEW_NAMES).fused)
+    assert not last.any_views and lift_fuser(map_channels=4, fusion=["mean"]).any_views
+    with pytest.raises(ShapeError, match=r"a channel for each pair of the pipeline's views.*\(front, left, right, back, top\), got top, front"):
+        last(features[:, [4, 0]], ("top", "front"))
+    ctx = BuildContext(("front",), 32, 16, FeatureSpec("spatial", 4, (16, 16)))
+    with pytest.raises(PipelineError, match="'pairs' compares views two by two, but the pipeline has one view"):
+        build_stage("fuser", {"type": "lift", "params": {"fusion": ["pairs"]}}, ctx)
+    with pytest.raises(PipelineError, match="'pairs' compares the features past the intervals' 3 channels"):
+        lift_fuser(map_channels=3, fusion=["pairs"], intervals=True)
+    with pytest.raises(PipelineError, match="pair_channels: 4 channels asked, but .* has 3 past the intervals'"):
+        lift_fuser(map_channels=6, fusion=["pairs"], intervals=True, pair_channels=4)
+
+
+def test_unet2d_appends_the_views_rgb_after_its_maps():
+    ctx = BuildContext(VIEW_NAMES, 32, 16)
+    encoder = build_stage("encoder", {"type": "unet2d", "params": {"channels": [4, 8], "stride": 2, "out_channels": 5,
+                                                                   "image": True}}, ctx)
+    assert encoder.out_spec == FeatureSpec("spatial", 8, (16, 16))
+    images = torch.randn(2, 5, 3, 32, 32)
+    maps = encoder(images)
+    torch.testing.assert_close(maps[:, :, 5:], torch.nn.functional.avg_pool2d(images.flatten(0, 1), 2).unflatten(0, (2, 5)))

@@ -20,6 +20,8 @@ class UNet2dParams(Params):
     stride: int = Field(2, ge=1, description="stride of the output map: a power of two, at most 2^(levels-1)")
     out_channels: int = Field(32, ge=1, description="channels C of the output map")
     batch_norm: bool = True
+    image: bool = Field(False, description="append each view's RGB, averaged to the map's size, as 3 more channels "
+                        "after the learned ones (what a photo-consistency statistic compares)")
 
     @model_validator(mode="after")
     def _stride(self) -> "UNet2dParams":
@@ -60,7 +62,8 @@ class UNet2dEncoder(Encoder):
         size = ctx.image_size
         for _ in range(self.out_level):
             size = -(-size // 2)  # a 3x3 convolution of stride 2 and padding 1
-        self.out_spec = FeatureSpec("spatial", params.out_channels, (size, size))
+        self.image = params.image
+        self.out_spec = FeatureSpec("spatial", params.out_channels + 3 * self.image, (size, size))
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         b, v = images.shape[:2]
@@ -72,7 +75,10 @@ class UNet2dEncoder(Encoder):
         for block, skip in zip(self.up, reversed(skips[self.out_level : -1])):
             x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
             x = block(torch.cat([x, skip], dim=1))
-        return self.head(x).unflatten(0, (b, v))
+        out = self.head(x)
+        if self.image:
+            out = torch.cat([out, F.adaptive_avg_pool2d(images.flatten(0, 1), out.shape[-2:]).to(out.dtype)], dim=1)
+        return out.unflatten(0, (b, v))
 
 
 @hookimpl

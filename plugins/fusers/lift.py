@@ -26,7 +26,7 @@ from torch import nn
 from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, PipelineError, ShapeError, hookimpl
 from recon.core.geometry import VIEW_NAMES, hull_intervals, interval_volume, lift, ray_intervals, resample_maps
 
-Statistic = Literal["mean", "max", "min", "attention"]
+Statistic = Literal["mean", "max", "min", "attention", "pairs"]
 # min and max by value and index: their backward is one scatter, where amin/amax's compares every
 # view with the result (measured 2x slower for a whole min/max/mean fusion step).
 # The fraction of the hull's span that an entry or exit map of zeros carves from its end of a ray,
@@ -43,10 +43,13 @@ class LiftParams(Params):
     resolution: Optional[int] = Field(None, ge=2, description="side R' of the lifted grid; default: data.resolution")
     fusion: list[Statistic] = Field(
         default_factory=lambda: ["mean", "max"], min_length=1,
-        description="per-voxel statistics over views, concatenated; attention: learned per-voxel softmax over views",
+        description="per-voxel statistics over views, concatenated; attention: learned per-voxel softmax over views; "
+                    "pairs: each pair of views' mean squared feature difference (V(V-1)/2 channels)",
     )
     channels: Optional[int] = Field(None, ge=1, description="1x1x1 projection of the statistics to C'; none: keep them")
     sampling: Literal["bilinear", "nearest"] = "bilinear"
+    pair_channels: Optional[int] = Field(None, ge=1, description="pairs compare only the maps' last N channels "
+                                         "(3: the RGB that unet2d's image option appends); none: all past the intervals'")
     intervals: bool = Field(False, description="read channels 0-2 as each ray's hit, entry and exit depth; "
                             "lift the soft interval as one more channel, supervised by the target's")
     interval_weight: float = Field(1.0, ge=0, description="weight of the intervals' loss terms in training")
@@ -75,7 +78,10 @@ class LiftFuser(Fuser):
         if unknown:
             raise PipelineError(f"fuser 'lift' at model.fuser: {_no_camera_message(unknown)}")
         self.resolution = params.resolution or ctx.resolution
+        self.views = tuple(ctx.views)
         self.fusion = tuple(params.fusion)
+        # Each pair of views has its own channel, so pairs serve the pipeline's views only.
+        self.any_views = "pairs" not in self.fusion
         self.sampling = params.sampling
         self.intervals, self.interval_weight, self.sharpness = params.intervals, params.interval_weight, params.sharpness
         c = ctx.input.channels
@@ -84,11 +90,23 @@ class LiftFuser(Fuser):
                 f"fuser 'lift' at model.fuser.params.intervals: intervals read the encoder's first 3 channels "
                 f"(hit, entry, exit), but {ctx.input.describe()} has {c}; give the encoder out_channels >= 3"
             )
+        pairs = len(ctx.views) * (len(ctx.views) - 1) // 2
+        if "pairs" in self.fusion and not pairs:
+            raise PipelineError(f"fuser 'lift' at model.fuser.params.fusion: 'pairs' compares views two by two, "
+                                f"but the pipeline has one view ({ctx.views[0]})")
+        if "pairs" in self.fusion and self.intervals and c == 3:
+            raise PipelineError("fuser 'lift' at model.fuser.params.fusion: 'pairs' compares the features past the "
+                                f"intervals' 3 channels, and {ctx.input.describe()} has no more; give the encoder "
+                                "out_channels > 3")
+        if params.pair_channels and params.pair_channels > c - 3 * self.intervals:
+            raise PipelineError(f"fuser 'lift' at model.fuser.params.pair_channels: {params.pair_channels} channels asked, "
+                                f"but {ctx.input.describe()} has {c - 3 * self.intervals} past the intervals'")
+        self.compared = slice(c - params.pair_channels if params.pair_channels else 3 * self.intervals, c)
         r = self.resolution
         # A voxel's attention score is a linear function of its lifted features, so it is the
         # lifted score of the map: scored in 2D, at h*w rather than R^3 points per view.
         self.score = nn.Conv2d(c, 1, 1) if "attention" in self.fusion else None
-        stacked = (c + self.intervals) * len(self.fusion)
+        stacked = (c + self.intervals) * sum(s != "pairs" for s in self.fusion) + pairs * ("pairs" in self.fusion)
         self.project = Conv3d(stacked, params.channels, 1) if params.channels else None
         self.out_spec = FeatureSpec("volume", params.channels or stacked, (r,))
 
@@ -100,6 +118,9 @@ class LiftFuser(Fuser):
         return torch.stack([lift(features[:, i], name, self.resolution, self.sampling) for i, name in enumerate(views)], dim=1)
 
     def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:
+        if not self.any_views and tuple(views) != self.views:
+            raise ShapeError(f"fuser 'lift': fusion 'pairs' has a channel for each pair of the pipeline's views, "
+                             f"so it needs those views in that order ({', '.join(self.views)}), got {', '.join(views)}")
         groups, aux = [self.lift(features, views)], None
         if self.intervals:
             aux = self.ray_maps(features, views)
@@ -116,6 +137,10 @@ class LiftFuser(Fuser):
             weights = scores.softmax(dim=1)  # [B, V, 1, R', R', R']
         stats = []
         for statistic in self.fusion:
+            if statistic == "pairs":
+                # The features only: the ray channels of two views describe different rays.
+                stats.append(_pairwise_distances(groups[0][:, :, self.compared]))
+                continue
             for volumes in groups:
                 stats.append((volumes * weights).sum(dim=1) if statistic == "attention" else _REDUCE[statistic](volumes))
         fused = torch.cat(stats, dim=1) if len(stats) > 1 else stats[0]
@@ -151,6 +176,15 @@ class LiftFuser(Fuser):
             depth_loss = depth_loss + (error * hit).sum() / hit.sum().clamp(min=1)
         v, w = len(aux["views"]), self.interval_weight
         return {"interval_hit": w * hit_loss / v, "interval_depth": w * depth_loss / v}
+
+
+def _pairwise_distances(volumes: torch.Tensor) -> torch.Tensor:
+    """``[B, V, C, ...]`` to ``[B, V(V-1)/2, ...]``: per voxel, each pair of views' mean squared
+    difference of features. A diffusely lit, textured surface looks alike in the views that see
+    it, so a voxel where two views' features agree is likely on the surface both see: the cue of
+    photo-consistency (voxel colouring), which the per-view statistics above cannot express."""
+    v = volumes.shape[1]
+    return torch.stack([(volumes[:, i] - volumes[:, j]).pow(2).mean(dim=1) for i in range(v) for j in range(i + 1, v)], dim=1)
 
 
 @hookimpl
