@@ -176,7 +176,7 @@ def view_symmetries(views: tuple[str, ...]) -> tuple[Symmetry, ...]:
                         f"to map it onto a view; the table knows {', '.join(VIEW_NAMES)}")
     probe = np.random.default_rng(0).random((5, 5, 5)) > 0.5  # no symmetry of its own: one match per view
     cameras = [np.moveaxis(grid_to_camera(probe, u), -1, 0) for u in views]  # [depth, row, col]
-    found = []
+    found = []  # the identity is the first turn tried, and it always matches
     for axes in ((0, 1, 2), (1, 0, 2)):
         for signs in itertools.product((1, -1), (1, -1), (1,)):
             turned = Symmetry(axes, signs).grid(probe)
@@ -188,7 +188,7 @@ def view_symmetries(views: tuple[str, ...]) -> tuple[Symmetry, ...]:
                                      if np.array_equal(_turn_image(camera, op), seen)), None))
             if all(matches):
                 found.append(Symmetry(axes, signs, tuple(i for i, _ in matches), tuple(op for _, op in matches)))
-    return tuple(sorted(found, key=lambda t: (t.axes, t.signs) != ((0, 1, 2), (1, 1, 1))))
+    return tuple(found)
 
 
 def project_mask(voxels: np.ndarray, view: str) -> np.ndarray:
