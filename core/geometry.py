@@ -146,6 +146,12 @@ class Symmetry:
         turned = _permute(volume, list(range(lead)) + [lead + a for a in self.axes])
         return _flip(turned, [lead + a for a in range(3) if self.signs[a] < 0])
 
+    def ungrid(self, volume):
+        """The inverse of :meth:`grid`: grids of the turned object back in the original's frame."""
+        lead = volume.ndim - 3
+        unflipped = _flip(volume, [lead + a for a in range(3) if self.signs[a] < 0])
+        return _permute(unflipped, list(range(lead)) + [lead + self.axes.index(a) for a in range(3)])
+
     def points(self, points: np.ndarray) -> np.ndarray:
         """World points ``[P, 3]`` turned (the cube is centred at the origin)."""
         return points[:, list(self.axes)] * np.asarray(self.signs, dtype=points.dtype)

@@ -87,3 +87,32 @@ def test_evaluate_errors(tmp_path, tiny_run, capsys):
     assert main(["evaluate", "--run", str(tiny_run), "--data", str(tmp_path), "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "does not match" in err and "32^3" in err and "no left, right, back, top view" in err
+
+
+def test_evaluate_with_symmetries_averages_the_turns(tiny_run, evaluated, tmp_path, monkeypatch):
+    from recon.core.engine import loop
+
+    calls = []
+    turned = loop.turned_probabilities
+    monkeypatch.setattr(loop, "turned_probabilities", lambda *a: calls.append(len(a[1]["images"])) or turned(*a))
+    assert main(["evaluate", "--run", str(tiny_run), "--out", str(tmp_path), "--symmetries", "--save-predictions",
+                 "--quiet"]) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    plain = json.loads((evaluated / "report.json").read_text())
+    assert report["turns"] == 8 and plain["turns"] == 1
+    # The threshold stored in best.pt was chosen without the turns: chosen again, on val.
+    assert report["threshold_info"]["source"] == "val" and report["threshold_info"]["val_sweep"] is not None
+    assert calls and report["samples"] == plain["samples"]
+    # A barely trained model is not symmetric: its averaged probabilities differ from its own.
+    with np.load(tmp_path / "predictions.npz") as a, np.load(evaluated / "predictions.npz") as b:
+        assert list(a["ids"]) == list(b["ids"]) and not np.array_equal(a["probabilities"], b["probabilities"])
+
+
+def test_symmetries_need_the_tables_views():
+    from recon.core import load_pipeline
+
+    spec = load_pipeline("recon_lift_cpu", ["eval.symmetries=true"])
+    assert ev.turned(spec) is True
+    spec = spec.model_copy(update={"data": spec.data.model_copy(update={"views": ["front", "r2n2_00"]})})
+    with pytest.raises(ev.PipelineError, match="eval.symmetries: view 'r2n2_00' has no camera .* set it to false"):
+        ev.turned(spec)

@@ -201,3 +201,13 @@ def test_a_turned_grid_and_its_points_move_together(grid):
         for i, view in enumerate(VIEW_NAMES):
             seen = turn.views(np.stack([project_mask(grid, v) for v in VIEW_NAMES]))[i]
             np.testing.assert_array_equal(seen, project_mask(turned, view))
+
+
+def test_ungrid_turns_a_grid_back(grid):
+    for views in (VIEW_NAMES, ("front",), ("front", "top")):
+        for turn in view_symmetries(views):
+            np.testing.assert_array_equal(turn.ungrid(turn.grid(grid)), grid)
+            batch = torch.from_numpy(np.stack([grid, ~grid]))
+            assert torch.equal(turn.ungrid(turn.grid(batch)), batch)
+    turns = view_symmetries(VIEW_NAMES)
+    assert any(not np.array_equal(t.ungrid(grid), t.grid(grid)) for t in turns)  # not every turn is its own inverse

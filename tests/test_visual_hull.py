@@ -122,3 +122,20 @@ def test_the_image_source_carves_from_the_images(samples):
         pred = (torch.sigmoid(logits) >= 0.5)[0].numpy()
         truth = visual_hull(s.masks, R)
         assert np.logical_and(pred, truth).sum() / np.logical_or(pred, truth).sum() > 0.95, s.id
+
+
+def test_turned_predictions_of_the_hull_are_the_hull(samples):
+    # The hull commutes with every turn of the views, so averaging over the turns changes nothing;
+    # a turn's views fed to the wrong cameras, or a grid turned back the wrong way, would.
+    from recon.core.config.schema import TrainSpec
+    from recon.core.engine.loop import forward, turned_probabilities
+
+    model, train = hull_model(R).eval(), TrainSpec(device="cpu")
+    masks = torch.from_numpy(np.stack([[project_mask(s.voxels, v) for v in VIEW_NAMES] for s in samples[:3]])).float()
+    batch = {"images": torch.rand(3, len(VIEW_NAMES), 3, R, R), "masks": masks, "views": VIEW_NAMES}
+    with torch.no_grad():
+        probs, out = turned_probabilities(model, batch, train, torch.device("cpu"))
+        plain = torch.sigmoid(forward(model, batch, train, torch.device("cpu")).logits)
+    torch.testing.assert_close(torch.sigmoid(out.logits), plain)
+    torch.testing.assert_close(probs, plain)
+    assert (plain >= 0.5).any() and (plain < 0.5).any()

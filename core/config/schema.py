@@ -50,6 +50,8 @@ class EvalSpec(Strict):
     batch_size: int = Field(8, ge=1)
     fscore_tau: float = Field(0.01, gt=0, description="F-score distance, as a fraction of the cube's side")
     report_samples: int = Field(4, ge=0, description="test samples drawn in 3D in report.html")
+    symmetries: bool = Field(False, description="average each prediction over the turns of the cube that map the "
+                             "views onto themselves (8 for the five views; the model runs once per turn)")
 
 
 class PipelineSpec(Strict):

@@ -146,7 +146,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise PipelineError("give exactly one of --run RUN or --checkpoint CKPT")
     checkpoint = RunFolder.existing(args.run, need="best").best if args.run is not None else args.checkpoint
     written = evaluate_checkpoint(checkpoint, data=args.data, split=args.split, out=args.out,
-                                  save_predictions=args.save_predictions, quiet=args.quiet)
+                                  save_predictions=args.save_predictions, quiet=args.quiet, symmetries=args.symmetries)
     _print_evaluation(written, args.quiet)
     return 0
 
@@ -180,6 +180,9 @@ def register(sub) -> None:
     p.add_argument("--split", choices=["train", "val", "test"], help="default: the pipeline's eval.split (test)")
     p.add_argument("--out", type=Path, help="folder for the report; default: the run folder")
     p.add_argument("--save-predictions", action="store_true", help="also write predictions.npz")
+    p.add_argument("--symmetries", action=argparse.BooleanOptionalAction, default=None,
+                   help="average each prediction over the views' symmetries (eval.symmetries); default: as the "
+                        "pipeline says")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_evaluate)
 

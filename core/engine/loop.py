@@ -10,6 +10,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ..config.schema import TrainSpec
+from ..geometry import view_symmetries
 from ..model.reconstructor import ReconOutput
 from .device import autocast
 
@@ -70,19 +71,47 @@ def forward(model: torch.nn.Module, batch: dict, train: TrainSpec, device: torch
 
 @torch.inference_mode()
 def predict(model: torch.nn.Module, loader: DataLoader, train: TrainSpec, device: torch.device,
-            views: Sequence[str] | None = None) -> Iterator[tuple[dict, np.ndarray, ReconOutput]]:
+            views: Sequence[str] | None = None, symmetries: bool = False) -> Iterator[tuple[dict, np.ndarray, ReconOutput]]:
     """``(batch, probabilities [B, R, R, R] float32 numpy, the model's output on the device)`` for
     each batch.
 
-    ``views`` keeps only those views of each batch (evaluation by number of views).
+    ``views`` keeps only those views of each batch (evaluation by number of views);
+    ``symmetries`` averages the probabilities over the views' symmetries (:func:`turned_probabilities`).
     """
     model.eval()
     for batch in loader:
         batch = to_device(batch, device)
         if views is not None:
             batch = select_views(batch, views)
+        if symmetries:
+            probs, out = turned_probabilities(model, batch, train, device)
+            yield batch, probs.cpu().numpy(), out
+            continue
         out = forward(model, batch, train, device)
         yield batch, torch.sigmoid(out.logits).cpu().numpy(), out
+
+
+def turned_probabilities(model: torch.nn.Module, batch: dict, train: TrainSpec,
+                         device: torch.device) -> tuple[torch.Tensor, ReconOutput]:
+    """The probabilities ``[B, R, R, R]`` averaged over every turn of the cube that maps the
+    batch's views onto themselves (``recon.core.geometry.view_symmetries``: 8 for the five views),
+    each turned back, and the model's output on the batch as given (the first turn is the identity).
+
+    Each turn shows the model another scene of the same kind, seen by the same cameras, so the
+    average is test-time augmentation with no resampling: the views are only reordered and
+    flipped. The model runs once per turn.
+    """
+    turns = view_symmetries(tuple(batch["views"]))
+    total, first = None, None
+    for turn in turns:
+        turned = dict(batch)
+        for key in ("images", "masks"):
+            if torch.is_tensor(batch.get(key)):
+                turned[key] = turn.views(batch[key].transpose(0, 1)).transpose(0, 1)
+        out = forward(model, turned, train, device)
+        probs = turn.ungrid(torch.sigmoid(out.logits))
+        total, first = (probs, out) if total is None else (total + probs, first)
+    return total / len(turns), first
 
 
 # Batch entries with a view axis beside the images: masks, and a dataset source's cameras.

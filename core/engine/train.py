@@ -256,7 +256,8 @@ class Trainer:
         self.model.load_state_dict(read_checkpoint(self.run.best)["model"])
         self.threshold, sweep = val_threshold(self.model, self.spec, self.data_root, self.device)
         update_checkpoint(self.run.best, threshold=self.threshold, threshold_source="val",
-                          val_sweep={str(k): v for k, v in sweep.items()}, val_sweep_of=list(self.spec.eval.sweep))
+                          val_sweep={str(k): v for k, v in sweep.items()}, val_sweep_of=list(self.spec.eval.sweep),
+                          val_symmetries=self.spec.eval.symmetries)
 
     def _global_batch(self) -> int:
         return self.cfg.batch_size * self.dist.world

@@ -19,6 +19,8 @@ import torch
 
 from ..config.schema import PipelineSpec
 from ..engine.datasets import open_split
+from ..errors import PipelineError
+from ..geometry import ViewError, view_symmetries
 from ..engine.loop import make_loader, predict
 from ..model.builder import PostprocChain, build_postproc
 from .metrics import MetricAccumulator, binarize, classification_scores, confusion_matrix, iou
@@ -49,13 +51,24 @@ def _loader(spec: PipelineSpec, root: Path, split: str):
     return make_loader(open_split(spec, root, split), spec.eval.batch_size, spec.data.num_workers)
 
 
+def turned(spec: PipelineSpec) -> bool:
+    """Whether predictions average over the views' symmetries (``eval.symmetries``), which the
+    pipeline's views must have."""
+    if spec.eval.symmetries:
+        try:
+            view_symmetries(tuple(spec.data.views))
+        except ViewError as e:
+            raise PipelineError(f"eval.symmetries: {e}; set it to false for these views") from e
+    return spec.eval.symmetries
+
+
 def val_threshold(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: torch.device,
                   chain: Optional[PostprocChain] = None) -> tuple[float, dict[float, float]]:
     """The threshold of ``eval.sweep`` with the best mean IoU on the *validation* split, after
     the post-processing chain; returns it and the sweep."""
     chain = chain or build_postproc(spec)
     ious: dict[float, list[np.ndarray]] = {t: [] for t in spec.eval.sweep}
-    for batch, probs, _ in predict(model, _loader(spec, root, "val"), spec.train, device):
+    for batch, probs, _ in predict(model, _loader(spec, root, "val"), spec.train, device, symmetries=turned(spec)):
         gt = batch["voxels"].cpu().numpy() > 0.5
         for t in ious:
             ious[t].append(iou(chain(probs, t), gt))
@@ -103,7 +116,7 @@ def evaluate(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: tor
     trivial_confusion = {k: np.zeros((2, 2), np.int64) for k in trivial}
     ids, occupancy, probabilities = [], [], []
     picker = ExamplePicker(spec.eval.report_samples)
-    for batch, probs, _ in predict(model, _loader(spec, root, split), spec.train, device):
+    for batch, probs, _ in predict(model, _loader(spec, root, split), spec.train, device, symmetries=turned(spec)):
         gt = batch["voxels"].cpu().numpy() > 0.5
         occ = chain(probs, threshold)
         post.update(occ, gt, ids=batch["ids"], kinds=batch["kinds"])
@@ -129,6 +142,7 @@ def evaluate(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: tor
         "samples": metrics["samples"],
         "threshold": threshold,
         "postproc": repr(chain),
+        "turns": len(view_symmetries(tuple(spec.data.views))) if spec.eval.symmetries else 1,
         "metrics": metrics,
         "raw": _summary(raw, threshold),
         "confusion": metrics["confusion"],
@@ -166,7 +180,8 @@ def per_views(model, spec: PipelineSpec, root: Path, device: torch.device, split
         return out
     for k in range(1, len(views)):
         ious = [iou(chain(probs, threshold), batch["voxels"].cpu().numpy() > 0.5)
-                for batch, probs, _ in predict(model, _loader(spec, root, split), spec.train, device, views[:k])]
+                for batch, probs, _ in predict(model, _loader(spec, root, split), spec.train, device, views[:k],
+                                               symmetries=spec.eval.symmetries)]
         out[str(k)] = {"views": views[:k], "iou": float(np.concatenate(ious).mean())}
     return dict(sorted(out.items(), key=lambda kv: int(kv[0])))
 
@@ -178,7 +193,8 @@ def resolve_threshold(model, spec: PipelineSpec, payload: dict[str, Any], root: 
     declared = spec.eval.threshold
     if declared != "val":
         return {"threshold": float(declared), "source": "pipeline", "val_sweep": None}
-    if payload.get("threshold_source") == "val" and payload.get("val_sweep_of") == list(spec.eval.sweep):
+    if (payload.get("threshold_source") == "val" and payload.get("val_sweep_of") == list(spec.eval.sweep)
+            and payload.get("val_symmetries", False) == spec.eval.symmetries):
         return {"threshold": float(payload["threshold"]), "source": "val", "val_sweep": payload.get("val_sweep")}
     t, sweep = val_threshold(model, spec, root, device)
     return {"threshold": t, "source": "val", "val_sweep": {str(k): v for k, v in sweep.items()}}
@@ -202,9 +218,10 @@ def output_paths(out: Path, split: str) -> tuple[Path, Path, Path]:
 
 def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split: Optional[str] = None,
                         out: Optional[Path] = None, save_predictions: bool = False,
-                        quiet: bool = False) -> Written:
+                        quiet: bool = False, symmetries: Optional[bool] = None) -> Written:
     """Evaluate a checkpoint and write its report (and predictions) into ``out``: by default the
-    run folder the checkpoint belongs to, else the checkpoint's folder."""
+    run folder the checkpoint belongs to, else the checkpoint's folder. ``symmetries`` overrides
+    the stored pipeline's ``eval.symmetries``."""
     from ..engine.checkpoint import load_model, read_checkpoint
     from ..engine.datasets import dataset_root, ensure_dataset
     from ..engine.device import fast_layout, pick_device
@@ -214,6 +231,8 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
     checkpoint = Path(checkpoint)
     payload = read_checkpoint(checkpoint)
     spec, model, payload = load_model(checkpoint, payload)
+    if symmetries is not None:
+        spec = spec.model_copy(update={"eval": spec.eval.model_copy(update={"symmetries": symmetries})})
     split = split or spec.eval.split
     # A model trained on a GPU is still evaluated on a machine without one.
     device = pick_device(spec.train.device if torch.cuda.is_available() else "cpu")
