@@ -24,6 +24,7 @@ import torch
 from .bench import wall_seconds
 from .data import layout
 from .engine.checkpoint import load_model, read_checkpoint
+from .engine.loop import turned_probabilities
 from .errors import DataError, ShapeError
 from .geometry import VIEW_NAMES
 from .model.builder import build_postproc
@@ -159,8 +160,13 @@ class ReconstructionPipeline:
     @torch.inference_mode()
     def run(self, tensor: torch.Tensor, views: Sequence[str]) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
         """A batch ``[B, V, 3, H, W]`` to (probabilities, occupancy, weights ``[B, V]`` or None)."""
-        out = self.model(tensor.to(self.device), tuple(views))
-        probs = torch.sigmoid(out.logits.float()).cpu().numpy()
+        batch = {"images": tensor.to(self.device), "views": tuple(views)}
+        if self.spec.eval.symmetries:
+            probs, out = turned_probabilities(lambda b: self.model(b["images"], b["views"]), batch)
+            probs = probs.cpu().numpy()
+        else:
+            out = self.model(batch["images"], batch["views"])
+            probs = torch.sigmoid(out.logits.float()).cpu().numpy()
         occupancy = self.postproc(probs, self.threshold)
         weights = None if out.weights is None else out.weights.float().cpu().numpy()
         return probs, occupancy, weights

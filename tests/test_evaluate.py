@@ -94,7 +94,7 @@ def test_evaluate_with_symmetries_averages_the_turns(tiny_run, evaluated, tmp_pa
 
     calls = []
     turned = loop.turned_probabilities
-    monkeypatch.setattr(loop, "turned_probabilities", lambda *a: calls.append(len(a[1]["images"])) or turned(*a))
+    monkeypatch.setattr(loop, "turned_probabilities", lambda run, batch: calls.append(1) or turned(run, batch))
     assert main(["evaluate", "--run", str(tiny_run), "--out", str(tmp_path), "--symmetries", "--save-predictions",
                  "--quiet"]) == 0
     report = json.loads((tmp_path / "report.json").read_text())

@@ -105,9 +105,13 @@ def test_matches_the_model_run_directly_on_the_dataset_tensors(pipe, fixed_ckpt,
     assert rec.notes == {v: [] for v in VIEW_NAMES}  # 32 px RGB PNGs: used as given
 
 
-def test_matches_what_recon_evaluate_computed_for_the_samples(pipe, dataset):
-    result = evaluate(pipe.model, pipe.spec, dataset, torch.device("cpu"), split="test", threshold=pipe.threshold,
+@pytest.mark.parametrize("symmetries", [False, True])
+def test_matches_what_recon_evaluate_computed_for_the_samples(pipe, dataset, symmetries):
+    spec = pipe.spec.model_copy(update={"eval": pipe.spec.eval.model_copy(update={"symmetries": symmetries})})
+    pipe = ReconstructionPipeline(spec, pipe.model, pipe.threshold)
+    result = evaluate(pipe.model, spec, dataset, torch.device("cpu"), split="test", threshold=pipe.threshold,
                       keep_predictions=True)
+    assert result.report["turns"] == (8 if symmetries else 1)
     for i, (name, views) in enumerate(samples_in(dataset)):
         rec = pipe.reconstruct(views, name)
         assert result.ids[i] == name

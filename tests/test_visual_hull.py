@@ -134,7 +134,7 @@ def test_turned_predictions_of_the_hull_are_the_hull(samples):
     masks = torch.from_numpy(np.stack([[project_mask(s.voxels, v) for v in VIEW_NAMES] for s in samples[:3]])).float()
     batch = {"images": torch.rand(3, len(VIEW_NAMES), 3, R, R), "masks": masks, "views": VIEW_NAMES}
     with torch.no_grad():
-        probs, out = turned_probabilities(model, batch, train, torch.device("cpu"))
+        probs, out = turned_probabilities(lambda b: forward(model, b, train, torch.device("cpu")), batch)
         plain = torch.sigmoid(forward(model, batch, train, torch.device("cpu")).logits)
     torch.testing.assert_close(torch.sigmoid(out.logits), plain)
     torch.testing.assert_close(probs, plain)

@@ -3,7 +3,7 @@ device, and the model's probabilities for a split."""
 
 from __future__ import annotations
 
-from typing import Any, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 import torch
@@ -84,18 +84,18 @@ def predict(model: torch.nn.Module, loader: DataLoader, train: TrainSpec, device
         if views is not None:
             batch = select_views(batch, views)
         if symmetries:
-            probs, out = turned_probabilities(model, batch, train, device)
+            probs, out = turned_probabilities(lambda b: forward(model, b, train, device), batch)
             yield batch, probs.cpu().numpy(), out
             continue
         out = forward(model, batch, train, device)
         yield batch, torch.sigmoid(out.logits).cpu().numpy(), out
 
 
-def turned_probabilities(model: torch.nn.Module, batch: dict, train: TrainSpec,
-                         device: torch.device) -> tuple[torch.Tensor, ReconOutput]:
-    """The probabilities ``[B, R, R, R]`` averaged over every turn of the cube that maps the
-    batch's views onto themselves (``recon.core.geometry.view_symmetries``: 8 for the five views),
-    each turned back, and the model's output on the batch as given (the first turn is the identity).
+def turned_probabilities(run: Callable[[dict], ReconOutput], batch: dict) -> tuple[torch.Tensor, ReconOutput]:
+    """The probabilities ``[B, R, R, R]`` of ``run`` (a batch to the model's output) averaged over
+    every turn of the cube that maps the batch's views onto themselves
+    (``recon.core.geometry.view_symmetries``: 8 for the five views), each turned back, and the
+    output on the batch as given (the first turn is the identity).
 
     Each turn shows the model another scene of the same kind, seen by the same cameras, so the
     average is test-time augmentation with no resampling: the views are only reordered and
@@ -108,8 +108,8 @@ def turned_probabilities(model: torch.nn.Module, batch: dict, train: TrainSpec,
         for key in ("images", "masks"):
             if torch.is_tensor(batch.get(key)):
                 turned[key] = turn.views(batch[key].transpose(0, 1)).transpose(0, 1)
-        out = forward(model, turned, train, device)
-        probs = turn.ungrid(torch.sigmoid(out.logits))
+        out = run(turned)
+        probs = turn.ungrid(torch.sigmoid(out.logits.float()))
         total, first = (probs, out) if total is None else (total + probs, first)
     return total / len(turns), first
 
