@@ -13,7 +13,7 @@ from ..errors import DataError
 from ..outputs.report import STANDARD_METRICS
 
 COLUMNS: tuple[tuple[str, str], ...] = (
-    ("run", "run"), ("pipeline", "pipeline"), ("samples", "samples"), ("threshold", "threshold"),
+    ("run", "run"), ("pipeline", "pipeline"), ("samples", "samples"), ("turns", "turns"), ("threshold", "threshold"),
     *STANDARD_METRICS,
     ("raw_iou", "IoU (raw)"), ("all_empty_iou", "IoU all-empty"), ("all_full_iou", "IoU all-full"),
 )
@@ -40,7 +40,9 @@ def compare(paths: Sequence[Path]) -> list[dict[str, Any]]:
     rows = []
     for path in paths:
         r = read_report(path)
-        row = {"run": str(path), "pipeline": r.get("pipeline"), "samples": r.get("samples"), "threshold": r.get("threshold")}
+        row = {"run": str(path), "pipeline": r.get("pipeline"), "samples": r.get("samples"),
+               # reports written before eval.symmetries averaged over none
+               "turns": r.get("turns", 1), "threshold": r.get("threshold")}
         row.update({key: r["metrics"].get(key) for key, _ in STANDARD_METRICS})
         row["raw_iou"] = r.get("raw", {}).get("iou")
         for name in ("all_empty", "all_full"):
