@@ -27,6 +27,8 @@ import torch
 from .config.loader import load_pipeline
 from .errors import PipelineError
 from .engine.device import fast_layout, make_optimizer, pick_device
+from .engine.loop import turned_probabilities
+from .geometry import view_symmetries
 from .model.builder import build_loss, build_model, build_postproc
 from .model.inference import optimise_for_inference
 
@@ -157,8 +159,12 @@ def _bench_inference(spec, net, one, many, masks, autocast, repeats, device, com
         return net.encoder(x, masks=masks[: len(x)]) if net.encoder.uses_masks else net.encoder(x)
 
     def full(x):
-        logits = run_model(x).logits
-        return chain(torch.sigmoid(logits.float()).cpu().numpy(), threshold)
+        if spec.eval.symmetries:  # as evaluation and `recon reconstruct` then run it
+            batch = {"images": x, "masks": masks[: len(x)], "views": views}
+            probs, _ = turned_probabilities(lambda b: net(b["images"], views, masks=b["masks"]), batch)
+        else:
+            probs = torch.sigmoid(run_model(x).logits.float())
+        return chain(probs.cpu().numpy(), threshold)
 
     with torch.inference_mode(), autocast, peak_memory(device) as peak:
         enc1 = wall_seconds(lambda: run_encoder(one), repeats, device=device)
@@ -169,6 +175,7 @@ def _bench_inference(spec, net, one, many, masks, autocast, repeats, device, com
     batch = len(many)
     out.update({
         "encoder_s": enc1, "model_s": mod1, "model_postproc_s": full1,
+        "turns": len(view_symmetries(views)) if spec.eval.symmetries else 1,
         "model_over_encoder": mod1 / enc1, "model_postproc_over_encoder": full1 / enc1,
         "throughput_samples_s": batch / modb, "encoder_throughput_samples_s": batch / encb,
         "batch_model_over_encoder": modb / encb, "peak_memory_inference_mib": peak["mib"],
@@ -276,7 +283,9 @@ def _print_table(result: dict[str, Any]) -> None:
     rows = [
         ("inference, 1 sample: model / bare encoder", f"{result['model_over_encoder']:.3f}x "
          f"({result['model_s'] * 1e3:.1f} ms / {result['encoder_s'] * 1e3:.1f} ms)"),
-        ("  with post-processing / bare encoder", f"{result['model_postproc_over_encoder']:.3f}x"),
+        ("  with post-processing" + (f", averaged over {result['turns']} turns (eval.symmetries)"
+                                      if result["turns"] > 1 else "") + " / bare encoder",
+         f"{result['model_postproc_over_encoder']:.3f}x"),
         (f"throughput, batch {result['batch']}", f"{result['throughput_samples_s']:.2f} samples/s "
          f"({result['batch_model_over_encoder']:.3f}x the encoder's time)"),
         ("peak memory, inference", f"{result['peak_memory_inference_mib']:.0f} MiB"),

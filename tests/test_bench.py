@@ -25,7 +25,20 @@ def test_bench_emits_every_figure_as_json(capsys):
                 "folded_batchnorms", "fold_bn_max_abs_diff", "device"):
         assert key in result, key
     assert result["optimised"] and result["folded_batchnorms"] > 0 and result["fold_bn_max_abs_diff"] < 1e-3
-    assert not result["fold_undone"]
+    assert not result["fold_undone"] and result["turns"] == 1
+
+
+def test_bench_times_the_declared_turns(capsys, monkeypatch):
+    from recon.core import bench
+
+    calls = []
+    turned = bench.turned_probabilities
+    monkeypatch.setattr(bench, "turned_probabilities", lambda run, batch: calls.append(1) or turned(run, batch))
+    sets = [a for s in TINY + ["eval.symmetries=true"] for a in ("--set", s)]
+    assert main(["bench", "--pipeline", "enhanced_pix2vox_cpu", *sets, "--repeats", "1", "--batch", "2",
+                 "--no-train", "--no-data", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["turns"] == 8
+    assert len(calls) == 3  # two warm-up calls and one timed
 
 
 def test_folding_keeps_the_output():
