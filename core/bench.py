@@ -27,6 +27,7 @@ import torch
 from .config.loader import load_pipeline
 from .errors import PipelineError
 from .engine.device import fast_layout, make_optimizer, pick_device
+from .engine.host_memory import release_freed_memory
 from .engine.loop import turned_probabilities
 from .geometry import view_symmetries
 from .model.builder import build_loss, build_model, build_postproc
@@ -77,6 +78,7 @@ def peak_memory(device: torch.device) -> Iterator[dict[str, float]]:
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
     else:
+        release_freed_memory()  # else the resident set starts at what the last phase kept
         try:
             Path("/proc/self/clear_refs").write_text("5")
         except OSError:
