@@ -12,5 +12,8 @@ model:
   fuser:
     type: lift
     params: {resolution: 32, fusion: [min, max, mean], channels: null, sampling: nearest, intervals: false}
-# Training is recon_lift_cpu's (12 epochs at batch 4): test IoU 0.792 on the 1000-sample posed
-# split, against 0.786 at batch 8.
+# Training is recon_lift_cpu's batch 4, for the 12 epochs it was measured at: test IoU 0.798 on
+# the 1000-sample posed split averaged over the views' 8 turns (recon_lift_cpu's eval.symmetries),
+# 0.792 from the model alone, 0.786 at batch 8.
+train:
+  epochs: 12
