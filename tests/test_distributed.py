@@ -15,10 +15,12 @@ from recon.core import load_pipeline
 from recon.core.engine.checkpoint import load_model, read_checkpoint
 from recon.core.engine.loop import EpochOrder
 
-# No batch norm and no dropout anywhere, so per-process batches of b are exactly the math of one
-# batch of 2b: 16 train samples, 32 px views, 16^3 grids, two accumulation windows of two batches.
+# No batch norm, no dropout and no random augmentation anywhere (each process draws its own), so
+# per-process batches of b are exactly the math of one batch of 2b: 16 train samples, 32 px views,
+# 16^3 grids, two accumulation windows of two batches.
 TINY_LIFT = [
     "data.samples=32", "data.resolution=16", "data.image_size=32", "data.points=64", "data.num_workers=0",
+    "data.augment.symmetries.p=0",
     "data.split={train: 0.5, val: 0.25, test: 0.25}",
     "model.encoder.params={channels: [4, 8], stride: 2, out_channels: 4, batch_norm: false}",
     "model.fuser.params={resolution: 8, fusion: [mean, max], channels: null}",

@@ -164,8 +164,12 @@ def test_lift_pipelines_train_a_step_at_tiny_size(name):
     assert logits.shape == (2, 32, 32, 32)
     logits.mean().backward()
     assert all(p.grad is not None for p in model.parameters() if p.requires_grad)
-    # Trained on five views, it serves two in another order.
-    assert model(images[:, [4, 0]], ("top", "front")).logits.shape == (2, 32, 32, 32)
+    if model.fuser.any_views:  # trained on five views, it serves two in another order
+        assert model(images[:, [4, 0]], ("top", "front")).logits.shape == (2, 32, 32, 32)
+    else:  # photo-consistency has a channel for each pair of its own views
+        with pytest.raises(ShapeError, match="serves exactly the views it was trained on, in order: front, left, right, back, top"):
+            model(images[:, [4, 0]], ("top", "front"))
+    assert name != "recon_lift" or model.fuser.any_views
 
 
 def test_learned_hull_trains_a_step_from_masks():

@@ -11,9 +11,14 @@ model:
     params: {source: mask, size: 32}
   fuser:
     type: lift
-    params: {resolution: 32, fusion: [min, max, mean], channels: null, sampling: nearest, intervals: false}
-# Training is recon_lift_cpu's batch 4, for the 12 epochs it was measured at: test IoU 0.798 on
+    params: {resolution: 32, fusion: [min, max, mean], pair_channels: null, channels: null, sampling: nearest,
+             intervals: false}
+# Training is recon_lift_cpu's batch 4, for the 12 epochs and without the turned samples it was
+# measured with: test IoU 0.798 on
 # the 1000-sample posed split averaged over the views' 8 turns (recon_lift_cpu's eval.symmetries),
 # 0.792 from the model alone, 0.786 at batch 8.
 train:
   epochs: 12
+data:
+  augment:
+    symmetries: {p: 0.0}

@@ -3,13 +3,18 @@
 # (and loses nothing measurable: the true masks' hull carved at 32^3 and upsampled scores the
 # same IoU as the one carved at 64^3 on randomly posed shapes, 0.741 against 0.740).
 # The lifted statistics go to the decoder unprojected: its first convolution mixes them anyway.
-# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.823
+# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.837
 # after these 20 epochs, averaged over the views' 8 turns, against 0.740 for the visual hull from
-# the true masks (0.809 from the model alone; 0.791 after 12 epochs).
+# the true masks (0.831 from the model alone; 0.809 without photo-consistency and turned samples).
 base: recon_lift
 description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
 data:
   image_size: 64
+  augment:
+    # Each training sample turned, views, voxels and points together, by one of the 8 turns of the
+    # cube that map the five views onto themselves: with photo-consistency, test IoU after 20
+    # epochs 0.831 against 0.809 without either (at 12 epochs the turns alone bought nothing).
+    symmetries: {p: 1.0}
 model:
   encoder:
     type: unet2d
@@ -17,7 +22,9 @@ model:
     # 4-level U-Net (16 to 128 channels, its deepest level 8x8) against [8, 16, 32] took test IoU
     # after 12 epochs from 0.726 to 0.771, for about twice the arithmetic (2.32 against 1.19
     # GFLOP a sample).
-    params: {channels: [16, 32, 64, 128], stride: 2, out_channels: 8}
+    # image: each view's RGB, averaged to the map's 32x32, beside the 8 learned channels, for
+    # the fuser's photo-consistency.
+    params: {channels: [16, 32, 64, 128], stride: 2, out_channels: 8, image: true}
   fuser:
     type: lift
     # min first: the per-voxel minimum over views is how a visual hull carves, and it is what
@@ -26,7 +33,11 @@ model:
     # intervals: each view also predicts, per pixel, whether its ray hits the object (supervised
     # by the target's silhouette) and where it enters and leaves it, inside the span the
     # predicted hull leaves the ray; see the lift fuser.
-    params: {resolution: 32, fusion: [min, max, mean], channels: null, intervals: true}
+    # pairs over the RGB (pair_channels 3): per voxel, each pair of views' squared colour
+    # difference. A diffusely lit surface has one colour in every view that sees it, the one cue
+    # here that the silhouettes do not give: test IoU after 12 epochs 0.797 against 0.791. Each
+    # pair has its channel, so the pipeline serves its five views only, in order.
+    params: {resolution: 32, fusion: [min, max, mean, pairs], pair_channels: 3, channels: null, intervals: true}
   decoder:
     type: unet3d
     # A fourth level (4^3, 64 channels) costs almost nothing at that size and gives the U-Net a
@@ -47,6 +58,7 @@ train:
   device: cpu
 eval:
   # Each test sample is also seen turned by the 7 other turns of the cube that map the five views
-  # onto themselves, and the 8 predictions turned back and averaged: test IoU 0.823 against 0.809
-  # for the same model (0.796 against 0.791 after 12 epochs), for 8 forward passes a sample.
+  # onto themselves, and the 8 predictions turned back and averaged: test IoU 0.837 against 0.831
+  # for the same model (0.823 against 0.809 without photo-consistency and turned samples, 0.796
+  # against 0.791 after 12 epochs), for 8 forward passes a sample.
   symmetries: true
