@@ -29,7 +29,7 @@ from .errors import PipelineError
 from .engine.device import fast_layout, make_optimizer, pick_device
 from .engine.host_memory import release_freed_memory
 from .engine.loop import turned_probabilities
-from .geometry import view_symmetries
+from .evaluation.evaluate import turns
 from .model.builder import build_loss, build_model, build_postproc
 from .model.inference import optimise_for_inference
 
@@ -177,7 +177,7 @@ def _bench_inference(spec, net, one, many, masks, autocast, repeats, device, com
     batch = len(many)
     out.update({
         "encoder_s": enc1, "model_s": mod1, "model_postproc_s": full1,
-        "turns": len(view_symmetries(views)) if spec.eval.symmetries else 1,
+        "turns": turns(spec),
         "model_over_encoder": mod1 / enc1, "model_postproc_over_encoder": full1 / enc1,
         "throughput_samples_s": batch / modb, "encoder_throughput_samples_s": batch / encb,
         "batch_model_over_encoder": modb / encb, "peak_memory_inference_mib": peak["mib"],

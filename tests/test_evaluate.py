@@ -112,7 +112,8 @@ def test_symmetries_need_the_tables_views():
     from recon.core import load_pipeline
 
     spec = load_pipeline("recon_lift_cpu", ["eval.symmetries=true"])
-    assert ev.turned(spec) is True
+    assert ev.turns(spec) == 8
+    assert ev.turns(load_pipeline("recon_lift_cpu", ["eval.symmetries=false"])) == 1
     spec = spec.model_copy(update={"data": spec.data.model_copy(update={"views": ["front", "r2n2_00"]})})
     with pytest.raises(ev.PipelineError, match="eval.symmetries: view 'r2n2_00' has no camera .* set it to false"):
-        ev.turned(spec)
+        ev.turns(spec)

@@ -102,15 +102,16 @@ def turned_probabilities(run: Callable[[dict], ReconOutput], batch: dict) -> tup
     flipped. The model runs once per turn.
     """
     turns = view_symmetries(tuple(batch["views"]))
-    total, first = None, None
+    first, total = None, 0.0
     for turn in turns:
         turned = dict(batch)
         for key in ("images", "masks"):
             if torch.is_tensor(batch.get(key)):
                 turned[key] = turn.views(batch[key].transpose(0, 1)).transpose(0, 1)
         out = run(turned)
-        probs = turn.ungrid(torch.sigmoid(out.logits.float()))
-        total, first = (probs, out) if total is None else (total + probs, first)
+        if first is None:
+            first = out
+        total = total + turn.ungrid(torch.sigmoid(out.logits.float()))
     return total / len(turns), first
 
 

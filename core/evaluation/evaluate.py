@@ -19,9 +19,9 @@ import torch
 
 from ..config.schema import PipelineSpec
 from ..engine.datasets import open_split
+from ..engine.loop import make_loader, predict
 from ..errors import PipelineError
 from ..geometry import ViewError, view_symmetries
-from ..engine.loop import make_loader, predict
 from ..model.builder import PostprocChain, build_postproc
 from .metrics import MetricAccumulator, binarize, classification_scores, confusion_matrix, iou
 from .thresholds import ThresholdSweep, choose_threshold
@@ -51,15 +51,15 @@ def _loader(spec: PipelineSpec, root: Path, split: str):
     return make_loader(open_split(spec, root, split), spec.eval.batch_size, spec.data.num_workers)
 
 
-def turned(spec: PipelineSpec) -> bool:
-    """Whether predictions average over the views' symmetries (``eval.symmetries``), which the
-    pipeline's views must have."""
-    if spec.eval.symmetries:
-        try:
-            view_symmetries(tuple(spec.data.views))
-        except ViewError as e:
-            raise PipelineError(f"eval.symmetries: {e}; set it to false for these views") from e
-    return spec.eval.symmetries
+def turns(spec: PipelineSpec) -> int:
+    """How many turns of the views each prediction averages over: with ``eval.symmetries``, the
+    views' symmetries (which they must have), else 1."""
+    if not spec.eval.symmetries:
+        return 1
+    try:
+        return len(view_symmetries(tuple(spec.data.views)))
+    except ViewError as e:
+        raise PipelineError(f"eval.symmetries: {e}; set it to false for these views") from e
 
 
 def val_threshold(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: torch.device,
@@ -68,7 +68,7 @@ def val_threshold(model: torch.nn.Module, spec: PipelineSpec, root: Path, device
     the post-processing chain; returns it and the sweep."""
     chain = chain or build_postproc(spec)
     ious: dict[float, list[np.ndarray]] = {t: [] for t in spec.eval.sweep}
-    for batch, probs, _ in predict(model, _loader(spec, root, "val"), spec.train, device, symmetries=turned(spec)):
+    for batch, probs, _ in predict(model, _loader(spec, root, "val"), spec.train, device, symmetries=turns(spec) > 1):
         gt = batch["voxels"].cpu().numpy() > 0.5
         for t in ious:
             ious[t].append(iou(chain(probs, t), gt))
@@ -116,7 +116,7 @@ def evaluate(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: tor
     trivial_confusion = {k: np.zeros((2, 2), np.int64) for k in trivial}
     ids, occupancy, probabilities = [], [], []
     picker = ExamplePicker(spec.eval.report_samples)
-    for batch, probs, _ in predict(model, _loader(spec, root, split), spec.train, device, symmetries=turned(spec)):
+    for batch, probs, _ in predict(model, _loader(spec, root, split), spec.train, device, symmetries=turns(spec) > 1):
         gt = batch["voxels"].cpu().numpy() > 0.5
         occ = chain(probs, threshold)
         post.update(occ, gt, ids=batch["ids"], kinds=batch["kinds"])
@@ -142,7 +142,7 @@ def evaluate(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: tor
         "samples": metrics["samples"],
         "threshold": threshold,
         "postproc": repr(chain),
-        "turns": len(view_symmetries(tuple(spec.data.views))) if spec.eval.symmetries else 1,
+        "turns": turns(spec),
         "metrics": metrics,
         "raw": _summary(raw, threshold),
         "confusion": metrics["confusion"],
