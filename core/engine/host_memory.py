@@ -4,8 +4,9 @@ glibc serves every block over its mmap threshold (at most 32 MB, however it adap
 fresh mapping and unmaps it when freed, so the next step's block of the same size faults in
 every page again. A 64^3 batch's activations and a decoder Linear's weight gradient are such
 blocks, made and freed every step. Measured on this project's 2-core CPU: allocating and
-filling 32 MB took 14.7 ms against 1.2 ms with freed memory kept for reuse, and the
-``enhanced_pix2vox_cpu`` decoder's forward and backward about 20% less time. Keeping freed
+filling 32 MB took 14.7 ms against 1.2 ms with freed memory kept for reuse, and an
+``enhanced_pix2vox_cpu`` training step at batch 8 156-168 ms against 176-187 ms (three runs
+each), for 28 MiB more resident memory. Keeping freed
 memory is what the allocators PyTorch's CPU tuning guide recommends (jemalloc, tcmalloc) do;
 with one of them preloaded, or off glibc, these calls change nothing.
 """
