@@ -28,7 +28,7 @@ from .config.loader import load_pipeline
 from .errors import PipelineError
 from .engine.device import fast_layout, make_optimizer, pick_device
 from .engine.host_memory import release_freed_memory
-from .engine.loop import turned_probabilities
+from .engine.loop import probabilities
 from .evaluation.evaluate import turns
 from .model.builder import build_loss, build_model, build_postproc
 from .model.inference import optimise_for_inference
@@ -160,12 +160,9 @@ def _bench_inference(spec, net, one, many, masks, autocast, repeats, device, com
     def run_encoder(x):
         return net.encoder(x, masks=masks[: len(x)]) if net.encoder.uses_masks else net.encoder(x)
 
-    def full(x):
-        if spec.eval.symmetries:  # as evaluation and `recon reconstruct` then run it
-            batch = {"images": x, "masks": masks[: len(x)], "views": views}
-            probs, _ = turned_probabilities(lambda b: net(b["images"], views, masks=b["masks"]), batch)
-        else:
-            probs = torch.sigmoid(run_model(x).logits.float())
+    def full(x):  # as evaluation and `recon reconstruct` run it, over the declared turns
+        batch = {"images": x, "masks": masks[: len(x)], "views": views}
+        probs, _ = probabilities(lambda b: net(b["images"], views, masks=b["masks"]), batch, spec.eval.symmetries)
         return chain(probs.cpu().numpy(), threshold)
 
     with torch.inference_mode(), autocast, peak_memory(device) as peak:

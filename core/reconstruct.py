@@ -24,7 +24,7 @@ import torch
 from .bench import wall_seconds
 from .data import layout
 from .engine.checkpoint import load_model, read_checkpoint
-from .engine.loop import turned_probabilities
+from .engine.loop import probabilities
 from .errors import DataError, ShapeError
 from .geometry import VIEW_NAMES
 from .model.builder import build_postproc
@@ -161,12 +161,8 @@ class ReconstructionPipeline:
     def run(self, tensor: torch.Tensor, views: Sequence[str]) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
         """A batch ``[B, V, 3, H, W]`` to (probabilities, occupancy, weights ``[B, V]`` or None)."""
         batch = {"images": tensor.to(self.device), "views": tuple(views)}
-        if self.spec.eval.symmetries:
-            probs, out = turned_probabilities(lambda b: self.model(b["images"], b["views"]), batch)
-            probs = probs.cpu().numpy()
-        else:
-            out = self.model(batch["images"], batch["views"])
-            probs = torch.sigmoid(out.logits.float()).cpu().numpy()
+        probs, out = probabilities(lambda b: self.model(b["images"], b["views"]), batch, self.spec.eval.symmetries)
+        probs = probs.cpu().numpy()
         occupancy = self.postproc(probs, self.threshold)
         weights = None if out.weights is None else out.weights.float().cpu().numpy()
         return probs, occupancy, weights

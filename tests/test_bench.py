@@ -29,11 +29,11 @@ def test_bench_emits_every_figure_as_json(capsys):
 
 
 def test_bench_times_the_declared_turns(capsys, monkeypatch):
-    from recon.core import bench
+    from recon.core.engine import loop
 
     calls = []
-    turned = bench.turned_probabilities
-    monkeypatch.setattr(bench, "turned_probabilities", lambda run, batch: calls.append(1) or turned(run, batch))
+    turned = loop.turned_probabilities
+    monkeypatch.setattr(loop, "turned_probabilities", lambda run, batch: calls.append(1) or turned(run, batch))
     sets = [a for s in TINY + ["eval.symmetries=true"] for a in ("--set", s)]
     assert main(["bench", "--pipeline", "enhanced_pix2vox_cpu", *sets, "--repeats", "1", "--batch", "2",
                  "--no-train", "--no-data", "--json"]) == 0

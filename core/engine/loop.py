@@ -83,12 +83,19 @@ def predict(model: torch.nn.Module, loader: DataLoader, train: TrainSpec, device
         batch = to_device(batch, device)
         if views is not None:
             batch = select_views(batch, views)
-        if symmetries:
-            probs, out = turned_probabilities(lambda b: forward(model, b, train, device), batch)
-            yield batch, probs.cpu().numpy(), out
-            continue
-        out = forward(model, batch, train, device)
-        yield batch, torch.sigmoid(out.logits).cpu().numpy(), out
+        probs, out = probabilities(lambda b: forward(model, b, train, device), batch, symmetries)
+        yield batch, probs.cpu().numpy(), out
+
+
+def probabilities(run: Callable[[dict], ReconOutput], batch: dict,
+                  symmetries: bool = False) -> tuple[torch.Tensor, ReconOutput]:
+    """The probabilities ``[B, R, R, R]`` of ``run`` (a batch to the model's output) on ``batch``,
+    averaged over the views' symmetries if asked (:func:`turned_probabilities`), and the output on
+    the batch as given: the one place evaluation, reconstruction and bench turn or do not."""
+    if symmetries:
+        return turned_probabilities(run, batch)
+    out = run(batch)
+    return torch.sigmoid(out.logits.float()), out
 
 
 def turned_probabilities(run: Callable[[dict], ReconOutput], batch: dict) -> tuple[torch.Tensor, ReconOutput]:

@@ -116,7 +116,8 @@ def evaluate(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: tor
     trivial_confusion = {k: np.zeros((2, 2), np.int64) for k in trivial}
     ids, occupancy, probabilities = [], [], []
     picker = ExamplePicker(spec.eval.report_samples)
-    for batch, probs, _ in predict(model, _loader(spec, root, split), spec.train, device, symmetries=turns(spec) > 1):
+    averaged = turns(spec)
+    for batch, probs, _ in predict(model, _loader(spec, root, split), spec.train, device, symmetries=averaged > 1):
         gt = batch["voxels"].cpu().numpy() > 0.5
         occ = chain(probs, threshold)
         post.update(occ, gt, ids=batch["ids"], kinds=batch["kinds"])
@@ -142,7 +143,7 @@ def evaluate(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: tor
         "samples": metrics["samples"],
         "threshold": threshold,
         "postproc": repr(chain),
-        "turns": turns(spec),
+        "turns": averaged,
         "metrics": metrics,
         "raw": _summary(raw, threshold),
         "confusion": metrics["confusion"],
