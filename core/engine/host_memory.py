@@ -14,7 +14,6 @@ with one of them preloaded, or off glibc, these calls change nothing.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import functools
 import os
 
@@ -27,11 +26,9 @@ OPT_OUT = "RECON_KEEP_FREED_MEMORY"
 
 @functools.cache
 def _glibc():
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        return libc if hasattr(libc, "mallopt") and hasattr(libc, "malloc_trim") else None
-    except OSError:
-        return None
+    # The process's own symbols: libc's where it is linked in, with no library search at start-up.
+    libc = ctypes.CDLL(None)
+    return libc if hasattr(libc, "mallopt") and hasattr(libc, "malloc_trim") else None
 
 
 def keep_freed_memory() -> bool:
