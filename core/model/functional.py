@@ -13,3 +13,18 @@ def soft_overlap(logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tens
     p = torch.sigmoid(logits.float()).flatten(1)
     g = target.float().flatten(1)
     return (p * g).sum(1), p.sum(1), g.sum(1)
+
+
+def unfold_children(x: torch.Tensor, f: int) -> torch.Tensor:
+    """``[B, f^3, D, D, D]`` (the children of each voxel, as channels) to ``[B, fD, fD, fD]``."""
+    b, _, d = x.shape[:3]
+    x = x.view(b, f, f, f, d, d, d).permute(0, 4, 1, 5, 2, 6, 3)
+    return x.reshape(b, f * d, f * d, f * d)
+
+
+def fold_children(volume: torch.Tensor, f: int) -> torch.Tensor:
+    """``[B, fD, fD, fD]`` to ``[B, f^3, D, D, D]``: each voxel of the coarse grid gets its f^3
+    children as channels, in the order :func:`unfold_children` puts them back."""
+    b, d = volume.shape[0], volume.shape[-1] // f
+    x = volume.reshape(b, d, f, d, f, d, f).permute(0, 2, 4, 6, 1, 3, 5)
+    return x.reshape(b, f**3, d, d, d)
