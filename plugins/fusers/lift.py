@@ -205,8 +205,9 @@ def _pairwise_distances(volumes: torch.Tensor) -> torch.Tensor:
     difference of features. A diffusely lit, textured surface looks alike in the views that see
     it, so a voxel where two views' features agree is likely on the surface both see: the cue of
     photo-consistency (voxel colouring), which the per-view statistics above cannot express."""
-    v = volumes.shape[1]
-    return torch.stack([(volumes[:, i] - volumes[:, j]).pow(2).mean(dim=1) for i in range(v) for j in range(i + 1, v)], dim=1)
+    # unbind, not an index per pair: each index's backward fills a zero gradient of all the views.
+    views = volumes.unbind(dim=1)
+    return torch.stack([(a - b).pow(2).mean(dim=1) for i, a in enumerate(views) for b in views[i + 1:]], dim=1)
 
 
 @hookimpl
