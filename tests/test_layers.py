@@ -5,7 +5,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from recon.core import BuildContext, Conv3d, FeatureSpec, UpsamplingSequential, build_stage
+from recon.core import BuildContext, Conv3d, FeatureSpec, PipelineError, UpsamplingSequential, build_stage
 from recon.core.model import layers
 
 
@@ -73,3 +73,26 @@ def test_the_papers_decoder_upsamples_by_phases(monkeypatch):
     calls = _count_fusions(monkeypatch)
     assert decoder(torch.randn(2, 16)).shape == (2, 32, 32, 32)
     assert len(calls) == 2  # both x2 upsamplings (8^3 -> 16^3 -> 32^3)
+
+
+def test_the_papers_decoder_with_shuffle_reads_the_last_doubling_as_children(monkeypatch):
+    ctx = BuildContext(views=("front",), image_size=32, resolution=32, input=FeatureSpec("vector", 16))
+    params = {"hidden": 32, "channels": [8, 4, 2], "upsample": "shuffle"}
+    decoder = build_stage("decoder", {"type": "conv3d", "params": params}, ctx).eval()
+    calls = _count_fusions(monkeypatch)
+    last = decoder.conv[-1]
+    assert last.out_channels == 8
+    # Only the first child (offset 0, 0, 0) on: the logits are 1 at even indices and 0 elsewhere.
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([1.0] + [0.0] * 7))
+    logits = decoder(torch.randn(2, 16))
+    assert logits.shape == (2, 32, 32, 32)
+    assert (logits[:, ::2, ::2, ::2] == 1).all() and logits.sum() == 2 * 16**3
+    assert len(calls) == 1  # one x2 upsampling (8^3 -> 16^3); the children make 32^3
+
+
+def test_shuffle_needs_a_doubling():
+    ctx = BuildContext(views=("front",), image_size=32, resolution=8, input=FeatureSpec("vector", 16))
+    with pytest.raises(PipelineError, match="upsample 'shuffle' needs a resolution above base 8"):
+        build_stage("decoder", {"type": "conv3d", "params": {"upsample": "shuffle"}}, ctx)

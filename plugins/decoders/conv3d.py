@@ -11,6 +11,7 @@ from pydantic import Field
 from torch import nn
 
 from recon.core import BuildContext, Conv3d, Decoder, Params, PipelineError, UpsamplingSequential, hookimpl
+from recon.core.model.functional import unfold_children
 
 
 class Conv3dParams(Params):
@@ -20,7 +21,9 @@ class Conv3dParams(Params):
     channels: list[int] = Field(default_factory=lambda: [32, 16, 8, 4], min_length=2)
     dropout: float = Field(0.3, ge=0, lt=1, description="after each linear layer and each Conv3d block")
     batch_norm: bool = True
-    upsample: Literal["nearest", "trilinear"] = "nearest"
+    upsample: Literal["nearest", "trilinear", "shuffle"] = Field(
+        "nearest", description="how each doubling upsamples; shuffle: nearest, but the last doubling is the last "
+                               "convolution's 8 channels read as each voxel's children, so nothing runs at the output side")
 
 
 class Conv3dDecoder(Decoder):
@@ -37,7 +40,11 @@ class Conv3dDecoder(Decoder):
             raise PipelineError(
                 f"decoder 'conv3d': resolution {self.resolution} is not base {params.base} times a power of two"
             )
-        ups = int(ups)
+        shuffle = params.upsample == "shuffle"
+        if shuffle and not ups:
+            raise PipelineError(f"decoder 'conv3d': upsample 'shuffle' needs a resolution above base {params.base}")
+        ups, mode = int(ups) - shuffle, "nearest" if shuffle else params.upsample
+        self.shuffle = shuffle
         ch = params.channels
         self.base, self.c0 = params.base, ch[0]
         self.fc = nn.Sequential(
@@ -50,17 +57,18 @@ class Conv3dDecoder(Decoder):
         n = len(ch) - 1
         for i, (cin, cout) in enumerate(zip(ch[:-1], ch[1:])):
             if i >= n - ups:
-                blocks.append(nn.Upsample(scale_factor=2, mode=params.upsample))
+                blocks.append(nn.Upsample(scale_factor=2, mode=mode))
             blocks += [Conv3d(cin, cout, 3, padding=1, bias=not params.batch_norm)]
             blocks += [nn.BatchNorm3d(cout)] if params.batch_norm else []
             blocks += [nn.ReLU(inplace=True), nn.Dropout3d(params.dropout)]
-        blocks += [nn.Upsample(scale_factor=2, mode=params.upsample)] * max(0, ups - n)
-        blocks.append(Conv3d(ch[-1], 1, 3, padding=1))
+        blocks += [nn.Upsample(scale_factor=2, mode=mode)] * max(0, ups - n)
+        blocks.append(Conv3d(ch[-1], 8 if shuffle else 1, 3, padding=1))
         self.conv = UpsamplingSequential(*blocks)
 
     def forward(self, fused: torch.Tensor) -> torch.Tensor:
         x = self.fc(fused).view(-1, self.c0, self.base, self.base, self.base)
-        return self.conv(x).squeeze(1)
+        x = self.conv(x)
+        return unfold_children(x, 2) if self.shuffle else x.squeeze(1)
 
 
 @hookimpl
