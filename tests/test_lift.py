@@ -7,7 +7,6 @@ import torch
 
 from recon.core import BuildContext, FeatureSpec, PipelineError, ShapeError, build_model, build_stage, load_pipeline
 from recon.core.geometry import VIEW_NAMES, VIEWS, extrude, hull_intervals, lift, ray_intervals, sampling_grid, visual_hull
-from recon.core.model.functional import fold_children, unfold_children
 from recon.plugins.fusers.lift import _CARVED_AT_ZERO
 
 from test_geometry import solid_ball
@@ -215,53 +214,6 @@ def test_intervals_from_the_true_rays_carve_the_object_and_cost_nothing():
     # The target at twice the lifted resolution is pooled to it: the same ball, the same losses.
     fine = torch.nn.functional.interpolate(voxels[:, None], scale_factor=2)[:, 0]
     assert float(fuser.auxiliary_losses(out.aux, fine)["interval_depth"]) < 1e-5
-
-
-def test_intervals_carved_finer_than_the_lift_give_the_object_as_each_voxels_children():
-    voxels = ball_grid(32)
-    fuser = lift_fuser(map_channels=3, fusion=["min"], intervals=True, sharpness=50.0, interval_resolution=32)
-    out = fuser(true_ray_maps(voxels, VIEW_NAMES), VIEW_NAMES)
-    # Three lifted channels, the carving pooled to 16^3, and the carving's 8 children at 32^3.
-    assert out.fused.shape == (1, 12, 16, 16, 16)
-    np.testing.assert_array_equal(unfold_children(out.fused[:, 4:], 2)[0].numpy() > 0.5, voxels[0].numpy() > 0.5)
-    # The fine rays are supervised by the target at their own side, so the true ones cost nothing.
-    losses = fuser.auxiliary_losses(out.aux, voxels)
-    assert out.aux["near"].shape[-1] == 32 and float(losses["interval_depth"]) < 1e-5
-    # Carved at the lifted side instead, the same ball comes out coarser.
-    coarse = lift_fuser(map_channels=3, fusion=["min"], intervals=True, sharpness=50.0)
-    carved = coarse(true_ray_maps(ball_grid(16), VIEW_NAMES), VIEW_NAMES).fused[0, 3] > 0.5
-    assert (carved.repeat_interleave(2, 0).repeat_interleave(2, 1).repeat_interleave(2, 2) != (voxels[0] > 0.5)).any()
-
-
-def test_children_fold_and_unfold_inversely():
-    volume = torch.randn(2, 16, 16, 16)
-    folded = fold_children(volume, 2)
-    assert folded.shape == (2, 8, 8, 8, 8)
-    torch.testing.assert_close(unfold_children(folded, 2), volume, rtol=0, atol=0)
-    # Child channel 0 is each coarse voxel's corner at even indices.
-    torch.testing.assert_close(folded[:, 0], volume[:, ::2, ::2, ::2], rtol=0, atol=0)
-
-
-@pytest.mark.parametrize("params, match", [
-    ({"intervals": True, "interval_resolution": 24}, "24 is not the lifted side 16 times a power of two"),
-    ({"interval_resolution": 32}, "set intervals: true too"),
-])
-def test_lift_refuses_a_carving_side_it_cannot_serve(params, match):
-    with pytest.raises(PipelineError, match=match):
-        lift_fuser(map_channels=3, **params)
-
-
-def test_unet3d_head_input_reaches_the_children_unmixed():
-    ctx = BuildContext(VIEW_NAMES, 32, 16, FeatureSpec("volume", 9, (8,)))
-    dec = build_stage("decoder", {"type": "unet3d", "params": {"channels": [2], "head_input": True}}, ctx)
-    assert dec.head.in_channels == 2 + 9
-    # A head that reads only the input's last 8 channels as the children: the output is them, unfolded.
-    with torch.no_grad():
-        dec.head.weight.zero_()
-        dec.head.bias.zero_()
-        dec.head.weight[:, 2 + 1:, 0, 0, 0] = torch.eye(8)
-    fused = torch.randn(1, 9, 8, 8, 8)
-    torch.testing.assert_close(dec(fused), unfold_children(fused[:, 1:], 2))
 
 
 def test_depths_at_the_ends_of_the_hulls_span_carve_the_visual_hull():

@@ -21,10 +21,3 @@ def unfold_children(x: torch.Tensor, f: int) -> torch.Tensor:
     x = x.view(b, f, f, f, d, d, d).permute(0, 4, 1, 5, 2, 6, 3)
     return x.reshape(b, f * d, f * d, f * d)
 
-
-def fold_children(volume: torch.Tensor, f: int) -> torch.Tensor:
-    """``[B, fD, fD, fD]`` to ``[B, f^3, D, D, D]``: each voxel of the coarse grid gets its f^3
-    children as channels, in the order :func:`unfold_children` puts them back."""
-    b, d = volume.shape[0], volume.shape[-1] // f
-    x = volume.reshape(b, d, f, d, f, d, f).permute(0, 2, 4, 6, 1, 3, 5)
-    return x.reshape(b, f**3, d, d, d)

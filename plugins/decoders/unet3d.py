@@ -24,9 +24,6 @@ class UNet3dParams(Params):
                                 description="channels per level; level l works at side D / 2^l")
     upsample: Literal["shuffle", "trilinear"] = Field("shuffle", description="how the lifted side D reaches R")
     head_channels: int = Field(8, ge=1, description="channels of each trilinear doubling")
-    head_input: bool = Field(False, description="the last step also reads the decoder's input volume itself, not only "
-                             "the U-Net's features: a lifted channel that already says where each child voxel is "
-                             "(the lift fuser's fine carving) reaches the output unmixed")
     batch_norm: bool = True
 
 
@@ -54,8 +51,7 @@ class UNet3dDecoder(Decoder):
             )
         if d % 2 ** (len(ch) - 1):
             raise PipelineError(f"decoder 'unet3d': {len(ch)} levels need a lifted side divisible by {2 ** (len(ch) - 1)}, got {d}")
-        self.factor, self.upsample, self.head_input = factor, params.upsample, params.head_input
-        head_in = ch[0] + ctx.input.channels * params.head_input
+        self.factor, self.upsample = factor, params.upsample
         self.down = nn.ModuleList(
             [_block(ctx.input.channels, ch[0], bn)] + [_block(cin, cout, bn, stride=2) for cin, cout in zip(ch[:-1], ch[1:])]
         )
@@ -63,10 +59,10 @@ class UNet3dDecoder(Decoder):
         if params.upsample == "shuffle":
             # The last block has already mixed each voxel's neighbours in; its children are read
             # from its own features.
-            self.head = Conv3d(head_in, factor**3, 1)
+            self.head = Conv3d(ch[0], factor**3, 1)
         else:
             doublings = factor.bit_length() - 1
-            widths = [head_in] + [params.head_channels] * doublings
+            widths = [ch[0]] + [params.head_channels] * doublings
             self.head = nn.Sequential(
                 *(m for cin, cout in zip(widths[:-1], widths[1:]) for m in (nn.Upsample(scale_factor=2, mode="trilinear"), _block(cin, cout, bn))),
                 Conv3d(widths[-1], 1, 3, padding=1),
@@ -79,7 +75,7 @@ class UNet3dDecoder(Decoder):
             skips.append(x)
         for block, skip in zip(self.up, reversed(skips[:-1])):
             x = block(torch.cat([F.interpolate(x, scale_factor=2, mode="trilinear"), skip], dim=1))
-        x = self.head(torch.cat([x, fused], dim=1) if self.head_input else x)
+        x = self.head(x)
         return unfold_children(x, self.factor) if self.upsample == "shuffle" else x.squeeze(1)
 
 

@@ -25,7 +25,6 @@ from torch import nn
 
 from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, PipelineError, ShapeError, hookimpl
 from recon.core.geometry import VIEW_NAMES, hull_intervals, interval_volume, lift, ray_intervals, resample_maps
-from recon.core.model.functional import fold_children
 
 Statistic = Literal["mean", "max", "min", "attention", "pairs"]
 # min and max by value and index: their backward is one scatter, where amin/amax's compares every
@@ -55,9 +54,6 @@ class LiftParams(Params):
                             "lift the soft interval as one more channel, supervised by the target's")
     interval_weight: float = Field(1.0, ge=0, description="weight of the intervals' loss terms in training")
     sharpness: float = Field(4.0, gt=0, description="slope of the soft interval's edges, per voxel")
-    interval_resolution: Optional[int] = Field(
-        None, ge=2, description="side at which the intervals carve: the lifted side times a power of two; finer, the "
-                                "carving's per-voxel minimum over views adds each lifted voxel's children as channels")
 
 
 def _without_camera(views) -> list[str]:
@@ -89,13 +85,6 @@ class LiftFuser(Fuser):
         self.sampling = params.sampling
         self.intervals, self.interval_weight, self.sharpness = params.intervals, params.interval_weight, params.sharpness
         c = ctx.input.channels
-        self.fine = (params.interval_resolution or self.resolution) // self.resolution
-        if self.fine * self.resolution != (params.interval_resolution or self.resolution) or self.fine & (self.fine - 1):
-            raise PipelineError(f"fuser 'lift' at model.fuser.params.interval_resolution: {params.interval_resolution} "
-                                f"is not the lifted side {self.resolution} times a power of two")
-        if self.fine > 1 and not self.intervals:
-            raise PipelineError("fuser 'lift' at model.fuser.params.interval_resolution: it sets where the intervals "
-                                "carve; set intervals: true too")
         if self.intervals and c < 3:
             raise PipelineError(
                 f"fuser 'lift' at model.fuser.params.intervals: intervals read the encoder's first 3 channels "
@@ -118,7 +107,6 @@ class LiftFuser(Fuser):
         # lifted score of the map: scored in 2D, at h*w rather than R^3 points per view.
         self.score = nn.Conv2d(c, 1, 1) if "attention" in self.fusion else None
         stacked = (c + self.intervals) * sum(s != "pairs" for s in self.fusion) + pairs * ("pairs" in self.fusion)
-        stacked += self.fine**3 * (self.fine > 1)
         self.project = Conv3d(stacked, params.channels, 1) if params.channels else None
         self.out_spec = FeatureSpec("volume", params.channels or stacked, (r,))
 
@@ -140,13 +128,6 @@ class LiftFuser(Fuser):
             carved = torch.stack([interval_volume(hit[:, i], aux["near"][:, i], aux["far"][:, i], name, self.sharpness)
                                   for i, name in enumerate(views)], dim=1)
             aux["views"] = views
-            if self.fine > 1:
-                # The carving at its own side is the sharpest thing the views say (the true
-                # intervals at 64^3 give the object itself here, at 32^3 0.86 IoU), so its
-                # minimum over views reaches the decoder whole, each voxel's children as channels;
-                # the per-view statistics read it pooled to the lifted side.
-                children = fold_children(carved.min(dim=1).values, self.fine)
-                carved = F.avg_pool3d(carved.flatten(0, 1)[:, None], self.fine)[:, 0].unflatten(0, carved.shape[:2])
             # Fused beside the features rather than concatenated to them: no second copy of the
             # per-view volumes, and the same channels (each statistic's features, then its carving).
             groups.append(carved[:, :, None])
@@ -162,19 +143,17 @@ class LiftFuser(Fuser):
                 continue
             for volumes in groups:
                 stats.append((volumes * weights).sum(dim=1) if statistic == "attention" else _REDUCE[statistic](volumes))
-        if self.fine > 1:
-            stats.append(children)
         fused = torch.cat(stats, dim=1) if len(stats) > 1 else stats[0]
         if self.project is not None:
             fused = self.project(fused)
         return FusionOutput(fused, weights.squeeze(2) if weights is not None else None, aux)
 
     def ray_maps(self, features: torch.Tensor, views: tuple[str, ...]) -> dict[str, torch.Tensor]:
-        """Channels 0-2 at the carving's pixels ``[B, V, R_i, R_i]``: hit logits, entry and exit depths,
+        """Channels 0-2 at the grid's pixels ``[B, V, R', R']``: hit logits, entry and exit depths,
         the depths read as fractions of the predicted hull's span along each ray, counted from
         its ends (the span is a constant there: the silhouettes learn from their own loss, not
         through the hull)."""
-        head = resample_maps(features[:, :, :3].float(), self.resolution * self.fine, self.sampling)
+        head = resample_maps(features[:, :, :3].float(), self.resolution, self.sampling)
         with torch.no_grad():
             _, low, high = hull_intervals(head[:, :, 0] > 0, views)
         span = high - low
@@ -184,12 +163,11 @@ class LiftFuser(Fuser):
 
     def auxiliary_losses(self, aux: dict[str, Any], target: torch.Tensor) -> dict[str, torch.Tensor]:
         """Each view's hit (BCE) and entry and exit depths (L1 in grid sides, where the ray hits)
-        against the target's rays at the carving's resolution, where a voxel is occupied if any of
+        against the target's rays at the lifted resolution, where a voxel is occupied if any of
         the target's voxels inside it is (so the intervals never carve into the object)."""
         grids = target.float()
-        side = self.resolution * self.fine
-        if grids.shape[-1] != side:
-            grids = F.adaptive_max_pool3d(grids[:, None], side)[:, 0]
+        if grids.shape[-1] != self.resolution:
+            grids = F.adaptive_max_pool3d(grids[:, None], self.resolution)[:, 0]
         hit_loss = depth_loss = 0.0
         for i, name in enumerate(aux["views"]):
             hit, near, far = ray_intervals(grids > 0.5, name)
