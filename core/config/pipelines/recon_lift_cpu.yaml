@@ -2,10 +2,9 @@
 # whose last layer predicts each voxel's 8 children, so the 64^3 output costs no 64^3 convolutions
 # (and loses nothing measurable: the true masks' hull carved at 32^3 and upsampled scores the
 # same IoU as the one carved at 64^3 on randomly posed shapes, 0.741 against 0.740).
-# The lifted statistics go to the decoder unprojected: its first convolution mixes them anyway.
-# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.837
-# after these 20 epochs, averaged over the views' 8 turns, against 0.740 for the visual hull from
-# the true masks (0.831 from the model alone; 0.809 without photo-consistency and turned samples).
+# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.861
+# after these 30 epochs, averaged over the views' 8 turns, against 0.740 for the visual hull from
+# the true masks (0.851 from the model alone; 0.837 with 20 epochs and the statistics unprojected).
 base: recon_lift
 description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
 data:
@@ -37,7 +36,10 @@ model:
     # difference. A diffusely lit surface has one colour in every view that sees it, the one cue
     # here that the silhouettes do not give: test IoU after 12 epochs 0.797 against 0.791. Each
     # pair has its channel, so the pipeline serves its five views only, in order.
-    params: {resolution: 32, fusion: [min, max, mean, pairs], pair_channels: 3, channels: null, intervals: true}
+    # channels 16: the 46 statistics projected (1x1x1) before the 3D U-Net, whose first
+    # convolution read all 46 at 32^3: a training step 1.29 against 1.54 s (recon bench, batch 8,
+    # one thread), for test IoU 0.828 against 0.837 at 20 epochs; the time buys 30 epochs instead.
+    params: {resolution: 32, fusion: [min, max, mean, pairs], pair_channels: 3, channels: 16, intervals: true}
   decoder:
     type: unet3d
     # A fourth level (4^3, 64 channels) costs almost nothing at that size and gives the U-Net a
@@ -45,11 +47,12 @@ model:
     # Doubling levels 1-3 ([8, 32, 64, 128]) bought nothing: test IoU 0.731 against 0.724.
     params: {resolution: 64, channels: [8, 16, 32, 64], upsample: shuffle}
 train:
-  # Measured: about 95 s an epoch of 800 samples on two idle threads (recon bench: 8.5 training
-  # samples/s), 170-250 s on one thread beside other trainings. Batch 4 against 8: test IoU 0.785 against 0.777 for the same time
+  # Measured: about 76 s an epoch of 800 samples on two idle threads (recon bench: 10.6 training
+  # samples/s), 130-155 s on one thread beside another training. Batch 4 against 8: test IoU 0.785 against 0.777 for the same time
   # (twice the steps); lr 0.002 at batch 8 gave 0.781. 20 epochs against 12: 0.809 against 0.791
-  # (val IoU still rose 0.002-0.005 an epoch at epoch 12).
-  epochs: 20
+  # (val IoU still rose 0.002-0.005 an epoch at epoch 12); 30 against 20, with the projected
+  # statistics: 0.861 against 0.828 (with the turns).
+  epochs: 30
   batch_size: 4
   accumulation_steps: 1
   lr: 0.001
@@ -58,7 +61,7 @@ train:
   device: cpu
 eval:
   # Each test sample is also seen turned by the 7 other turns of the cube that map the five views
-  # onto themselves, and the 8 predictions turned back and averaged: test IoU 0.837 against 0.831
-  # for the same model (0.823 against 0.809 without photo-consistency and turned samples, 0.796
+  # onto themselves, and the 8 predictions turned back and averaged: test IoU 0.861 against 0.851
+  # for the same model (0.837 against 0.831 for the 20-epoch one, 0.823 against 0.809 without photo-consistency and turned samples, 0.796
   # against 0.791 after 12 epochs), for 8 forward passes a sample.
   symmetries: true
