@@ -315,13 +315,13 @@ def ray_intervals(voxels: torch.Tensor, view: str) -> tuple[torch.Tensor, torch.
     """
     camera = grid_to_camera(voxels != 0, view)
     r = camera.shape[-1]
-    hit = camera.any(dim=-1)
     # Each occupied voxel scored by its distance from the ray's far end (or near end), the
     # largest score read off with amax: 6x faster than argmax, which is not vectorised for bytes.
     kind = torch.uint8 if r < 256 else torch.int32
     steps = torch.arange(1, r + 1, device=camera.device, dtype=kind)
+    end = (camera * steps).amax(dim=-1).float()  # one past the last occupied voxel; 0 on a miss
+    hit = end > 0
     first = r - (camera * steps.flip(0)).amax(dim=-1).float()
-    end = (camera * steps).amax(dim=-1).float()  # one past the last occupied voxel
     near = torch.where(hit, first / r, 0.0)
     far = torch.where(hit, end / r, 0.0)
     return hit, near, far

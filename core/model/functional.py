@@ -20,4 +20,3 @@ def unfold_children(x: torch.Tensor, f: int) -> torch.Tensor:
     b, _, d = x.shape[:3]
     x = x.view(b, f, f, f, d, d, d).permute(0, 4, 1, 5, 2, 6, 3)
     return x.reshape(b, f * d, f * d, f * d)
-
