@@ -1,0 +1,76 @@
+"""How far a lifting model's predicted rays are from the target's, per shape kind, on one split.
+
+    python bench/ray_depths.py runs/<run>/checkpoints/best.pt --data D [--split test]
+
+For a model whose lift fuser predicts intervals (``intervals: true``): for each view's rays that
+meet the object, the mean error of the predicted entry and exit depths in voxels of the lifted
+grid, the share of those rays off by more than one voxel at either end, and the share of pixels
+whose hit (silhouette) is wrong. The targets are the fuser's own: the target grid pooled to the
+lifted side, a coarse voxel occupied where any of its children is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from recon.core import PipelineError, ReconError
+from recon.core.engine.checkpoint import load_model
+from recon.core.engine.datasets import open_split
+from recon.core.engine.loop import forward, make_loader
+from recon.core.geometry import ray_intervals
+
+
+def ray_errors(checkpoint: Path, data: Path, split: str) -> dict[str, list[tuple[float, float, float, float]]]:
+    """Per shape kind, one row per sample and view: (entry error, exit error, rays off > 1 voxel, hit error)."""
+    spec, model, _ = load_model(checkpoint)
+    rows = defaultdict(list)
+    device = torch.device("cpu")
+    with torch.inference_mode():
+        for batch in make_loader(open_split(spec, data, split), spec.eval.batch_size, 0):
+            aux = forward(model, batch, spec.train, device).aux
+            if not aux or "near" not in aux:
+                raise PipelineError(f"{checkpoint}: its fuser predicts no rays; this check needs a lift fuser "
+                                    "with intervals: true")
+            side = aux["near"].shape[-1]
+            target = F.adaptive_max_pool3d(batch["voxels"][:, None].float(), side)[:, 0] > 0.5
+            for i, view in enumerate(aux["views"]):
+                hit, near, far = ray_intervals(target, view)
+                entry = (aux["near"][:, i] - near).abs() * side
+                exit_ = (aux["far"][:, i] - far).abs() * side
+                wrong = ((aux["hit"][:, i] > 0) != hit).float().mean(dim=(1, 2))
+                for b, kind in enumerate(batch["kinds"]):
+                    h = hit[b]
+                    if h.any():
+                        off = ((entry[b] > 1) | (exit_[b] > 1))[h].float().mean()
+                        rows[kind].append((float(entry[b][h].mean()), float(exit_[b][h].mean()), float(off), float(wrong[b])))
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint", type=Path)
+    parser.add_argument("--data", type=Path, required=True, help="the dataset folder")
+    parser.add_argument("--split", default="test")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    try:
+        rows = ray_errors(args.checkpoint, args.data, args.split)
+    except ReconError as e:  # a bad checkpoint, dataset or split: the message, not a traceback
+        sys.exit(f"error: {e}")
+    rows["all"] = [r for kind in sorted(rows) for r in rows[kind]]
+    print(f"{'kind':10s} {'entry':>6s} {'exit':>6s} {'off>1':>6s} {'hit':>7s}   (voxels of the lifted grid; shares)")
+    for kind, values in sorted(rows.items(), key=lambda kv: (kv[0] == "all", kv[0])):
+        a = np.asarray(values)
+        print(f"{kind:10s} {a[:, 0].mean():6.2f} {a[:, 1].mean():6.2f} {a[:, 2].mean():6.3f} {a[:, 3].mean():7.4f}")
+
+
+if __name__ == "__main__":
+    main()
