@@ -5,6 +5,7 @@
 # Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.861
 # after these 30 epochs, averaged over the views' 8 turns, against 0.740 for the visual hull from
 # the true masks (0.851 from the model alone; 0.837 with 20 epochs and the statistics unprojected).
+# On the same kinds generated with pose none: 0.976 against the hull's 0.930.
 base: recon_lift
 description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
 data:
