@@ -7,6 +7,7 @@ import pytest
 import yaml
 
 from recon.core import load_pipeline
+from recon.core.config.loader import dump_pipeline, load_pipeline_dict
 from recon.core.registry import get_registry
 from recon.core.cli import main
 from recon.core.config.jsonschema import pipeline_json_schema
@@ -160,3 +161,20 @@ def test_json_schema_covers_plugin_parameters(capsys):
 def test_every_shipped_pipeline_validates(name):
     spec = load_pipeline(name)
     assert spec.name == name and spec.model.encoder.type and spec.model.decoder.type
+
+
+def test_a_stored_pipeline_with_a_retired_parameter_loads_at_its_old_default_only():
+    stored = dump_pipeline(load_pipeline("recon_lift_cpu"))
+    raw = yaml.safe_load(stored)
+    # As a checkpoint written while the parameters existed stored them: every default spelled out.
+    raw["model"]["fuser"]["params"]["interval_resolution"] = None
+    raw["model"]["decoder"]["params"]["head_input"] = False
+    assert dump_pipeline(load_pipeline_dict(raw, "best.pt")) == stored
+    raw["model"]["fuser"]["params"]["interval_resolution"] = 64
+    with pytest.raises(PipelineError, match=r"fuser 'lift' at best.pt: model.fuser.params: parameter "
+                                            r"'interval_resolution' was taken out of recon; this pipeline sets it to 64"):
+        load_pipeline_dict(raw, "best.pt")
+    # A parameter that never existed is still refused as unknown.
+    raw["model"]["fuser"]["params"] = {"interval_resolutoin": None}
+    with pytest.raises(PipelineError, match="interval_resolutoin: unknown parameter"):
+        load_pipeline_dict(raw, "best.pt")

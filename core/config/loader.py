@@ -168,6 +168,17 @@ def format_validation(error: ValidationError, model: type[BaseModel], unknown_wo
     return lines
 
 
+def _without_retired(params: dict[str, Any], entry, stage: str, where: str) -> dict[str, Any]:
+    """``params`` less the stage's retired parameters that give the value it still builds."""
+    retired = {k: v for k, v in params.items() if k in entry.cls.retired and k not in entry.cls.Params.model_fields}
+    for key, value in retired.items():
+        if value != entry.cls.retired[key]:
+            raise PipelineError(f"{stage} {entry.name!r} at {where}: parameter {key!r} was taken out of recon; "
+                                f"this pipeline sets it to {value!r}, which this version cannot build (it loads "
+                                f"only with {entry.cls.retired[key]!r}); use the recon version it was written with")
+    return {k: v for k, v in params.items() if k not in retired}
+
+
 def resolve_stage(stage: str, spec: dict[str, Any], where: str, origin: str, registry: Registry) -> dict[str, Any]:
     """Look ``spec`` (a ``{type, params}`` mapping) up in the ``stage`` registry and validate its params.
 
@@ -177,8 +188,9 @@ def resolve_stage(stage: str, spec: dict[str, Any], where: str, origin: str, reg
         entry = registry[stage].get(spec["type"], where=f"{origin}: {where}.type")
     except PluginError as e:
         raise PipelineError(str(e)) from e
+    given = _without_retired(spec.get("params") or {}, entry, stage, f"{origin}: {where}.params")
     try:
-        params = entry.cls.Params.model_validate(spec.get("params") or {})
+        params = entry.cls.Params.model_validate(given)
     except ValidationError as e:
         lines = [f"invalid parameters for {stage} {entry.name!r} at {origin}: {where}.params"]
         raise PipelineError("\n".join(lines + format_validation(e, entry.cls.Params, "parameter"))) from e

@@ -42,6 +42,11 @@ class Stage:
     name: ClassVar[str]
     summary: ClassVar[str] = ""
     Params: ClassVar[type[Params]] = Params
+    # Parameters the stage no longer has, each with the one value under which it built what it
+    # builds now. Checkpoints store every parameter, defaults included, so a pipeline stored
+    # before a parameter went away still loads where it gives that value (the key is dropped);
+    # any other value is refused by name.
+    retired: ClassVar[dict[str, Any]] = {}
 
     @classmethod
     def nested_stages(cls, params: dict[str, Any]) -> Iterable[tuple[tuple, str]]:

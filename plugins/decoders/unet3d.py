@@ -38,6 +38,7 @@ class UNet3dDecoder(Decoder):
     summary = "small 3D U-Net with skips on a lifted volume; shuffle or trilinear upsampling to R"
     Params = UNet3dParams
     takes = frozenset({"volume"})
+    retired = {"head_input": False}  # it served the lift fuser's retired interval_resolution
 
     def __init__(self, params: UNet3dParams, ctx: BuildContext):
         super().__init__()

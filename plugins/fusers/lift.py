@@ -71,6 +71,8 @@ class LiftFuser(Fuser):
     summary = "extrudes each view's map along its camera axis, fuses per voxel over any views (optionally carving each ray's interval)"
     Params = LiftParams
     takes = frozenset({"spatial"})
+    # Carving finer than the lifted grid bought nothing (README, issue 9's table).
+    retired = {"interval_resolution": None}
 
     def __init__(self, params: LiftParams, ctx: BuildContext):
         super().__init__()
