@@ -23,9 +23,9 @@ model:
     # base 4: the linear layers give a 4^3 x 32 volume and the convolutions one more doubling.
     # At 8^3 the last linear layer's 33.5 MB of weights cost a third of the encoder at one sample
     # (4.5 against 15 ms); at 4^3 it is 4 MB, 8.4M parameters fewer, and the main job's test IoU
-    # did not fall: 0.472 against 0.463 on one thread (same seed and data), 0.458 on two. upsample: shuffle (the last doubling as each
-    # voxel's 8 children, nothing at 32^3) halves the decoder again but cost IoU: 0.428, and 0.460
-    # with channels [32, 16, 16, 8].
+    # did not fall: 0.472 against 0.463 on one thread (same seed and data), 0.458 on two.
+    # upsample: shuffle (the last doubling as each voxel's 8 children, nothing at 32^3) halves the
+    # decoder again but cost IoU: 0.428, and 0.460 with channels [32, 16, 16, 8].
     params: {resolution: 32, hidden: 512, base: 4, channels: [32, 16, 8, 4]}
 train:
   epochs: 16
