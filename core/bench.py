@@ -105,7 +105,7 @@ def _inputs(spec, batch: int, device: torch.device):
     return one.to(device), many.to(device), masks.to(device)
 
 
-def _random_init(spec):
+def random_init(spec):
     for stage in (spec.model.encoder, spec.model.fuser, spec.model.decoder):
         if "weights" in stage.params:  # random initialisation: the convention for every `weights`
             stage.params["weights"] = "none"
@@ -116,7 +116,7 @@ def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int
           bfloat16: bool = False, float16: bool = False, train: bool = True,
           device: str = "cpu", optimise: bool = True, compile: bool = False, data: bool = True,
           against: str | None = None) -> dict[str, Any]:
-    spec = _random_init(load_pipeline(pipeline, list(overrides)))
+    spec = random_init(load_pipeline(pipeline, list(overrides)))
     dev = pick_device(device)
     model = build_model(spec).to(dev)
     dtype = torch.bfloat16 if bfloat16 else torch.float16 if float16 else None
@@ -198,7 +198,7 @@ def _for_inference(model, images, views, masks, optimise: bool) -> tuple[torch.n
 def _bench_against(spec, net, other: str, one, many, masks, autocast, repeats, device, optimise) -> dict[str, Any]:
     """Another pipeline's model on the same images, timed beside this one's, each prepared alike."""
     views = tuple(spec.data.views)
-    other_spec = _random_init(load_pipeline(other, [f"data.image_size={spec.data.image_size}"]))
+    other_spec = random_init(load_pipeline(other, [f"data.image_size={spec.data.image_size}"]))
     if tuple(other_spec.data.views) != views:
         raise PipelineError(f"bench --against {other}: it takes the views {', '.join(other_spec.data.views)}, "
                             f"{spec.name} takes {', '.join(views)}; the two must read the same images")

@@ -116,9 +116,14 @@ def camera_to_grid(volume, view: str):
     """The inverse of :func:`grid_to_camera`: ``[..., row, col, depth]`` to ``[..., X, Y, Z]``."""
     v = VIEWS[view]
     lead = volume.ndim - 3
-    flipped = _flip(volume, [lead + d for d, s in enumerate(v.signs) if s < 0])
-    inverse = np.argsort(v.axes)
-    return _permute(flipped, list(range(lead)) + [lead + int(a) for a in inverse])
+    return _camera_axes_to_grid(_flip(volume, [lead + d for d, s in enumerate(v.signs) if s < 0]), view)
+
+
+def _camera_axes_to_grid(volume, view: str):
+    """``[..., row, col, depth]`` permuted to ``[..., X, Y, Z]``, without the flips."""
+    lead = volume.ndim - 3
+    inverse = np.argsort(VIEWS[view].axes)
+    return _permute(volume, list(range(lead)) + [lead + int(a) for a in inverse])
 
 
 def _turn_image(a, op: tuple[bool, bool, bool]):
@@ -276,11 +281,16 @@ def lift(maps: torch.Tensor, view: str, resolution: int, mode: str = "bilinear")
     :func:`sampling_grid`, sampled as ``grid_sample`` samples them (``align_corners=False``, border
     padding). For the table's orthographic cameras those points are the pixel centres of an
     ``R x R`` image, so this resamples the map to ``R x R`` and broadcasts it along depth: the
-    result is a strided view, with no ``R^3`` copy, and its gradient a sum along depth. A
-    perspective camera would sample its own points here, and the lifting fuser would not change.
+    result is a strided view of the resampled map, with no ``R^3`` copy, and its gradient a sum
+    along depth. A perspective camera would sample its own points here, and the lifting fuser
+    would not change.
     """
     maps = resample_maps(maps, resolution, mode)
-    return camera_to_grid(maps[..., None].expand(*maps.shape, resolution), view)
+    # The image's flips done on the map: a flip of the broadcast volume would copy all R^3 voxels
+    # (PyTorch has no negative strides), and along depth, where the volume is constant, it is none.
+    v, lead = VIEWS[view], maps.ndim - 2
+    maps = _flip(maps, [lead + d for d, s in enumerate(v.signs[:2]) if s < 0])
+    return _camera_axes_to_grid(maps[..., None].expand(*maps.shape, resolution), view)
 
 
 def resample_maps(maps: torch.Tensor, resolution: int, mode: str = "bilinear") -> torch.Tensor:

@@ -103,6 +103,54 @@ def test_any_subset_and_order_of_views(fusion):
         torch.testing.assert_close(pair.weights.sum(dim=1), torch.ones(2, 8, 8, 8))
 
 
+def test_lifted_volumes_are_strided_views_of_their_maps():
+    maps = torch.randn(2, 3, 8, 8)
+    for view in VIEW_NAMES:
+        volume = lift(maps, view, 8)
+        assert volume.shape == (2, 3, 8, 8, 8) and volume.untyped_storage().nbytes() == maps.numel() * 4, view
+
+
+def _plain_statistics(features, views, fusion, r):
+    """The statistics as autograd composes them: the views stacked, reduced over."""
+    stacked = torch.stack([lift(features[:, i], name, r) for i, name in enumerate(views)], dim=1)
+    reduce = {"min": lambda v: v.min(dim=1).values, "max": lambda v: v.max(dim=1).values, "mean": lambda v: v.mean(dim=1)}
+    return torch.cat([reduce[s](stacked) for s in fusion], dim=1)
+
+
+@pytest.mark.parametrize("fusion", [["min"], ["mean", "max"], ["max", "min", "mean"]], ids="-".join)
+def test_fused_statistics_and_their_gradients_are_autograds(fusion):
+    torch.manual_seed(0)
+    features = torch.randn(2, 5, 3, 8, 8, requires_grad=True)
+    upstream = torch.randn(2, 3 * len(fusion), 8, 8, 8)
+    results = []
+    for fn in (lambda: lift_fuser(map_channels=3, size=8, resolution=8, fusion=fusion)(features, VIEW_NAMES).fused,
+               lambda: _plain_statistics(features, VIEW_NAMES, fusion, 8)):
+        features.grad = None
+        out = fn()
+        (out * upstream).sum().backward()
+        results.append((out.detach(), features.grad))
+    for ours, plain in zip(*results):
+        torch.testing.assert_close(ours, plain)
+
+
+def test_views_that_tie_each_get_the_gradient_of_their_minimum():
+    # torch.min gives a tied voxel's gradient to one view; the fused statistics give it to each.
+    features = torch.zeros(1, 5, 1, 4, 4, requires_grad=True)
+    fused = lift_fuser(size=4, resolution=4, fusion=["min"])(features, VIEW_NAMES).fused
+    fused.sum().backward()
+    torch.testing.assert_close(features.grad, torch.full_like(features, 4.0))  # 4 voxels along each ray
+
+
+@pytest.mark.parametrize("intervals", [False, True])
+def test_the_projection_is_the_1x1x1_convolution_of_the_statistics_in_their_order(intervals):
+    torch.manual_seed(0)
+    fusion, features = ["min", "pairs", "mean", "max"], torch.randn(2, 5, 5, 8, 8)
+    params = dict(map_channels=5, size=8, resolution=8, fusion=fusion, intervals=intervals)
+    projected, statistics = lift_fuser(channels=6, **params), lift_fuser(**params)
+    expected = projected.project(statistics(features, VIEW_NAMES).fused)
+    torch.testing.assert_close(projected(features, VIEW_NAMES).fused, expected, rtol=1e-4, atol=1e-5)
+
+
 def test_projection_and_statistics_set_the_channels():
     assert lift_fuser(map_channels=4, fusion=["mean", "max"]).out_spec == FeatureSpec("volume", 8, (16,))
     assert lift_fuser(map_channels=4, fusion=["mean", "max"], channels=6).out_spec == FeatureSpec("volume", 6, (16,))
@@ -142,6 +190,16 @@ def test_shuffle_puts_each_voxels_children_under_it():
         dec.head.bias.copy_(torch.tensor([1.0] + [0.0] * 7))
     logits = dec(torch.zeros(1, 1, 8, 8, 8))[0]
     assert (logits[::2, ::2, ::2] == 1).all() and logits.sum() == 8**3
+
+
+@pytest.mark.parametrize("kernel", [1, 3])
+def test_the_shuffle_heads_kernel_sets_which_voxels_children_it_reads(kernel):
+    ctx = BuildContext(VIEW_NAMES, 32, 16, FeatureSpec("volume", 2, (8,)))
+    dec = build_stage("decoder", {"type": "unet3d", "params": {"channels": [2], "head_kernel": kernel}}, ctx).eval()
+    head_input = torch.randn(1, 2, 8, 8, 8, requires_grad=True)
+    dec.head(head_input)[0, :, 4, 4, 4].sum().backward()  # the 8 children of voxel (4, 4, 4)
+    read = head_input.grad.abs().sum(dim=(0, 1)) > 0
+    assert read.sum() == kernel**3 and read[4, 4, 4] and read[3:6, 3:6, 3:6].sum() == kernel**3
 
 
 @pytest.mark.parametrize("side, params, match", [

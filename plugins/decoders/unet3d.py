@@ -24,6 +24,8 @@ class UNet3dParams(Params):
                                 description="channels per level; level l works at side D / 2^l")
     upsample: Literal["shuffle", "trilinear"] = Field("shuffle", description="how the lifted side D reaches R")
     head_channels: int = Field(8, ge=1, description="channels of each trilinear doubling")
+    head_kernel: Literal[1, 3] = Field(1, description="shuffle: the side of the kernel that reads each voxel's children "
+                                       "(3: from its neighbours' features too)")
     batch_norm: bool = True
 
 
@@ -58,9 +60,8 @@ class UNet3dDecoder(Decoder):
         )
         self.up = nn.ModuleList(_block(ch[level + 1] + ch[level], ch[level], bn) for level in reversed(range(len(ch) - 1)))
         if params.upsample == "shuffle":
-            # The last block has already mixed each voxel's neighbours in; its children are read
-            # from its own features.
-            self.head = Conv3d(ch[0], factor**3, 1)
+            k = params.head_kernel
+            self.head = Conv3d(ch[0], factor**3, k, padding=k // 2)
         else:
             doublings = factor.bit_length() - 1
             widths = [ch[0]] + [params.head_channels] * doublings

@@ -27,8 +27,6 @@ from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, P
 from recon.core.geometry import VIEW_NAMES, hull_intervals, interval_volume, lift, ray_intervals, resample_maps
 
 Statistic = Literal["mean", "max", "min", "attention", "pairs"]
-# min and max by value and index: their backward is one scatter, where amin/amax's compares every
-# view with the result (measured 2x slower for a whole min/max/mean fusion step).
 # The fraction of the hull's span that an entry or exit map of zeros carves from its end of a ray,
 # so that a fresh encoder starts near the hull rather than carving it away. The fraction is the map
 # plus this, unbounded: a sigmoid of it saturated at the hull's ends, where most rays of a round
@@ -36,7 +34,7 @@ Statistic = Literal["mean", "max", "min", "attention", "pairs"]
 # trained on a ball's rays stalled at the hull's own depth loss with the sigmoid, and fell to 37%
 # of it with the linear fraction; recon_lift_cpu's test IoU went from 0.785 to 0.791.
 _CARVED_AT_ZERO = 0.125
-_REDUCE = {"mean": lambda v: v.mean(dim=1), "max": lambda v: v.max(dim=1).values, "min": lambda v: v.min(dim=1).values}
+_REDUCED = ("min", "max", "mean")
 
 
 class LiftParams(Params):
@@ -108,47 +106,74 @@ class LiftFuser(Fuser):
         # A voxel's attention score is a linear function of its lifted features, so it is the
         # lifted score of the map: scored in 2D, at h*w rather than R^3 points per view.
         self.score = nn.Conv2d(c, 1, 1) if "attention" in self.fusion else None
-        stacked = (c + self.intervals) * sum(s != "pairs" for s in self.fusion) + pairs * ("pairs" in self.fusion)
+        # Each statistic's channels in the fused volume, in the order of `fusion`.
+        widths = [pairs if s == "pairs" else c + self.intervals for s in self.fusion]
+        starts = [sum(widths[:i]) for i in range(len(widths))]
+        self.columns = {s: range(a, a + w) for s, a, w in zip(self.fusion, starts, widths)}
+        stacked = sum(widths)
         self.project = Conv3d(stacked, params.channels, 1) if params.channels else None
         self.out_spec = FeatureSpec("volume", params.channels or stacked, (r,))
 
-    def lift(self, features: torch.Tensor, views: tuple[str, ...]) -> torch.Tensor:
-        """Per-view maps ``[B, V, C, h, w]`` to per-view volumes ``[B, V, C, R', R', R']``."""
+    def lifted(self, features: torch.Tensor, views: tuple[str, ...]) -> list[torch.Tensor]:
+        """Per-view maps ``[B, V, C, h, w]`` to each view's volume ``[B, C, R', R', R']``, a strided
+        view of its map (no ``R'^3`` copy)."""
         unknown = _without_camera(views)
         if unknown:
             raise ShapeError(f"fuser 'lift': {_no_camera_message(unknown)}")
-        return torch.stack([lift(features[:, i], name, self.resolution, self.sampling) for i, name in enumerate(views)], dim=1)
+        return [lift(features[:, i], name, self.resolution, self.sampling) for i, name in enumerate(views)]
+
+    def lift(self, features: torch.Tensor, views: tuple[str, ...]) -> torch.Tensor:
+        """Per-view maps ``[B, V, C, h, w]`` to per-view volumes ``[B, V, C, R', R', R']``."""
+        return torch.stack(self.lifted(features, views), dim=1)
 
     def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:
         if not self.any_views and tuple(views) != self.views:
             raise ShapeError(f"fuser 'lift': fusion 'pairs' has a channel for each pair of the pipeline's views, "
                              f"so it needs those views in that order ({', '.join(self.views)}), got {', '.join(views)}")
-        groups, aux = [self.lift(features, views)], None
+        volumes = self.lifted(features, views)
+        groups, aux = [volumes], None
         if self.intervals:
             aux = self.ray_maps(features, views)
             hit = torch.sigmoid(aux["hit"])
-            carved = torch.stack([interval_volume(hit[:, i], aux["near"][:, i], aux["far"][:, i], name, self.sharpness)
-                                  for i, name in enumerate(views)], dim=1)
             aux["views"] = views
             # Fused beside the features rather than concatenated to them: no second copy of the
             # per-view volumes, and the same channels (each statistic's features, then its carving).
-            groups.append(carved[:, :, None])
-        weights = None
+            groups.append([interval_volume(hit[:, i], aux["near"][:, i], aux["far"][:, i], name, self.sharpness)[:, None]
+                           for i, name in enumerate(views)])
+        parts, weights = [], None  # (statistics, their volume [B, k, R', R', R'])
+        reduced = tuple(s for s in self.fusion if s in _REDUCED)
+        if reduced:
+            parts.append((reduced, _ViewStatistics.apply(reduced, len(groups), *(v for group in groups for v in group))))
         if "attention" in self.fusion:
             scores = self.lift(self.score(features.flatten(0, 1)).unflatten(0, features.shape[:2]), views)
             weights = scores.softmax(dim=1)  # [B, V, 1, R', R', R']
-        stats = []
-        for statistic in self.fusion:
-            if statistic == "pairs":
-                # The features only: the ray channels of two views describe different rays.
-                stats.append(_pairwise_distances(groups[0][:, :, self.compared]))
-                continue
-            for volumes in groups:
-                stats.append((volumes * weights).sum(dim=1) if statistic == "attention" else _REDUCE[statistic](volumes))
-        fused = torch.cat(stats, dim=1) if len(stats) > 1 else stats[0]
-        if self.project is not None:
-            fused = self.project(fused)
+            parts.append((("attention",), torch.cat([sum(w * v for w, v in zip(weights.unbind(1), group)) for group in groups], dim=1)))
+        if "pairs" in self.fusion:
+            # The features only: the ray channels of two views describe different rays.
+            parts.append((("pairs",), _pairwise_distances([v[:, self.compared] for v in volumes])))
+        fused = self.projected(parts) if self.project is not None else self.concatenated(parts)
         return FusionOutput(fused, weights.squeeze(2) if weights is not None else None, aux)
+
+    def projected(self, parts: list[tuple[tuple[str, ...], torch.Tensor]]) -> torch.Tensor:
+        """The 1x1x1 projection of the statistics, as a sum of matrix products of each part with
+        its columns of the weight: no concatenated copy of the statistics, nor one in oneDNN's
+        channels-last layout (together about a third of the fusion's time, measured)."""
+        weight = self.project.weight.flatten(1)
+        out = None
+        for statistics, volume in parts:
+            columns = [i for s in statistics for i in self.columns[s]]
+            # bmm, not matmul: matmul folds the batch into the rows of one product, a transposed copy.
+            term = torch.bmm(weight[:, columns].expand(volume.shape[0], -1, -1), volume.flatten(2))
+            out = term if out is None else out + term
+        out = out + self.project.bias[:, None]
+        return out.unflatten(2, parts[0][1].shape[2:])
+
+    def concatenated(self, parts: list[tuple[tuple[str, ...], torch.Tensor]]) -> torch.Tensor:
+        """The statistics as channels, in the order of ``fusion``."""
+        by_statistic = {}
+        for statistics, volume in parts:
+            by_statistic.update(zip(statistics, volume.split([len(self.columns[s]) for s in statistics], dim=1)))
+        return torch.cat([by_statistic[s] for s in self.fusion], dim=1) if len(by_statistic) > 1 else by_statistic[self.fusion[0]]
 
     def ray_maps(self, features: torch.Tensor, views: tuple[str, ...]) -> dict[str, torch.Tensor]:
         """Channels 0-2 at the grid's pixels ``[B, V, R', R']``: hit logits, entry and exit depths,
@@ -180,14 +205,79 @@ class LiftFuser(Fuser):
         return {"interval_hit": w * hit_loss / v, "interval_depth": w * depth_loss / v}
 
 
-def _pairwise_distances(volumes: torch.Tensor) -> torch.Tensor:
-    """``[B, V, C, ...]`` to ``[B, V(V-1)/2, ...]``: per voxel, each pair of views' mean squared
+def _pairwise_distances(views: list[torch.Tensor]) -> torch.Tensor:
+    """Each view's ``[B, C, ...]`` to ``[B, V(V-1)/2, ...]``: per voxel, each pair of views' mean squared
     difference of features. A diffusely lit, textured surface looks alike in the views that see
     it, so a voxel where two views' features agree is likely on the surface both see: the cue of
     photo-consistency (voxel colouring), which the per-view statistics above cannot express."""
-    # unbind, not an index per pair: each index's backward fills a zero gradient of all the views.
-    views = volumes.unbind(dim=1)
     return torch.stack([(a - b).pow(2).mean(dim=1) for i, a in enumerate(views) for b in views[i + 1:]], dim=1)
+
+
+class _ViewStatistics(torch.autograd.Function):
+    """Per voxel, the minimum, maximum and mean over views of each group of per-view volumes
+    ``[B, C_g, ...]``, as ``[B, S * sum(C_g), ...]``: statistic by statistic, group by group.
+
+    Autograd's way, stacking the views and reducing over them, copies the lifted maps into a
+    ``[B, V, C, ...]`` tensor, and backward fills and scatters into another of that size; here
+    forward reduces view by view into one buffer, and backward gives each view its share of the
+    mean and the gradient of the voxels where it is the minimum (maximum). Where several views
+    tie, each of them gets it (``torch.min`` picks one). On a batch of the posed dataset through
+    the trained recon_lift_cpu, ties were in the image's colours (which reach no parameter) and
+    where the carving saturates (zero gradient): the learned channels' gradients agreed with
+    autograd's to 1e-5 of their largest. The inputs may be strided views of maps, which autograd
+    then sums along depth.
+    """
+
+    @staticmethod
+    def forward(ctx, statistics: tuple[str, ...], n_groups: int, *volumes: torch.Tensor) -> torch.Tensor:
+        groups = _split_groups(volumes, n_groups)
+        widths = [group[0].shape[1] for group in groups]
+        first = volumes[0]
+        out = first.new_empty(first.shape[0], len(statistics), sum(widths), *first.shape[2:])
+        for s, name in enumerate(statistics):
+            for group, slot in zip(groups, _slots(out[:, s], widths)):
+                slot.copy_(group[0])
+                for volume in group[1:]:
+                    if name == "mean":
+                        slot.add_(volume)
+                    else:
+                        (torch.minimum if name == "min" else torch.maximum)(slot, volume, out=slot)
+                if name == "mean":
+                    slot.div_(len(group))
+        ctx.statistics, ctx.n_groups = statistics, n_groups
+        ctx.save_for_backward(out, *volumes)
+        return out.flatten(1, 2)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        out, *volumes = ctx.saved_tensors
+        groups = _split_groups(volumes, ctx.n_groups)
+        widths = [group[0].shape[1] for group in groups]
+        grad = grad.reshape(out.shape)
+        grads: list[torch.Tensor] = []
+        for g, group in enumerate(groups):
+            views: list[Optional[torch.Tensor]] = [None] * len(group)
+            for s, name in enumerate(ctx.statistics):
+                slot_grad = _slots(grad[:, s], widths)[g]
+                if name == "mean":
+                    share = slot_grad / len(group)
+                    views = [share.clone() if v is None else v.add_(share) for v in views]
+                    continue
+                result, zero = _slots(out[:, s], widths)[g], slot_grad.new_zeros(())
+                for i in range(len(group)):
+                    part = torch.where(group[i] == result, slot_grad, zero)
+                    views[i] = part if views[i] is None else views[i].add_(part)
+            grads += views
+        return (None, None, *grads)
+
+
+def _split_groups(volumes: tuple[torch.Tensor, ...], n_groups: int) -> list[tuple[torch.Tensor, ...]]:
+    v = len(volumes) // n_groups
+    return [volumes[g * v:(g + 1) * v] for g in range(n_groups)]
+
+
+def _slots(statistic: torch.Tensor, widths: list[int]) -> list[torch.Tensor]:
+    return list(statistic.split(widths, dim=1))
 
 
 @hookimpl
