@@ -5,8 +5,11 @@
 For a model whose lift fuser predicts intervals (``intervals: true``): for each view's rays that
 meet the object, the mean error of the predicted entry and exit depths in voxels of the lifted
 grid, the share of those rays off by more than one voxel at either end, and the share of pixels
-whose hit (silhouette) is wrong. The targets are the fuser's own: the target grid pooled to the
-lifted side, a coarse voxel occupied where any of its children is.
+whose hit (silhouette) is wrong; and, beside them, the entry and exit errors of the model's own
+output grid (thresholded at 0 logits, pooled alike) along the same rays, where both it and the
+target meet the object: how much better the 3D network places the surfaces than each view's
+rays do. The targets are the fuser's own: the target grid pooled to the lifted side, a coarse
+voxel occupied where any of its children is.
 """
 
 from __future__ import annotations
@@ -27,29 +30,35 @@ from recon.core.engine.loop import forward, make_loader
 from recon.core.geometry import ray_intervals
 
 
-def ray_errors(checkpoint: Path, data: Path, split: str) -> dict[str, list[tuple[float, float, float, float]]]:
-    """Per shape kind, one row per sample and view: (entry error, exit error, rays off > 1 voxel, hit error)."""
+def ray_errors(checkpoint: Path, data: Path, split: str) -> dict[str, list[tuple[float, ...]]]:
+    """Per shape kind, one row per sample and view: (entry error, exit error, rays off > 1 voxel,
+    hit error, the output grid's entry and exit errors)."""
     spec, model, _ = load_model(checkpoint)
     rows = defaultdict(list)
     device = torch.device("cpu")
     with torch.inference_mode():
         for batch in make_loader(open_split(spec, data, split), spec.eval.batch_size, 0):
-            aux = forward(model, batch, spec.train, device).aux
+            out = forward(model, batch, spec.train, device)
+            aux = out.aux
             if not aux or "near" not in aux:
                 raise PipelineError(f"{checkpoint}: its fuser predicts no rays; this check needs a lift fuser "
                                     "with intervals: true")
             side = aux["near"].shape[-1]
-            target = F.adaptive_max_pool3d(batch["voxels"][:, None].float(), side)[:, 0] > 0.5
+            target, grid = (F.adaptive_max_pool3d(v[:, None].float(), side)[:, 0] > 0.5
+                            for v in (batch["voxels"], out.logits > 0))
             for i, view in enumerate(aux["views"]):
                 hit, near, far = ray_intervals(target, view)
+                grid_hit, grid_near, grid_far = ray_intervals(grid, view)
                 entry = (aux["near"][:, i] - near).abs() * side
                 exit_ = (aux["far"][:, i] - far).abs() * side
+                grid_entry, grid_exit = (grid_near - near).abs() * side, (grid_far - far).abs() * side
                 wrong = ((aux["hit"][:, i] > 0) != hit).float().mean(dim=(1, 2))
                 for b, kind in enumerate(batch["kinds"]):
-                    h = hit[b]
-                    if h.any():
+                    h, both = hit[b], hit[b] & grid_hit[b]
+                    if both.any():
                         off = ((entry[b] > 1) | (exit_[b] > 1))[h].float().mean()
-                        rows[kind].append((float(entry[b][h].mean()), float(exit_[b][h].mean()), float(off), float(wrong[b])))
+                        rows[kind].append((float(entry[b][h].mean()), float(exit_[b][h].mean()), float(off), float(wrong[b]),
+                                           float(grid_entry[b][both].mean()), float(grid_exit[b][both].mean())))
     return rows
 
 
@@ -66,10 +75,11 @@ def main() -> None:
     except ReconError as e:  # a bad checkpoint, dataset or split: the message, not a traceback
         sys.exit(f"error: {e}")
     rows["all"] = [r for kind in sorted(rows) for r in rows[kind]]
-    print(f"{'kind':10s} {'entry':>6s} {'exit':>6s} {'off>1':>6s} {'hit':>7s}   (voxels of the lifted grid; shares)")
+    print(f"{'kind':10s} {'entry':>6s} {'exit':>6s} {'off>1':>6s} {'hit':>7s} {'grid entry':>11s} {'grid exit':>10s}"
+          "   (voxels of the lifted grid; shares)")
     for kind, values in sorted(rows.items(), key=lambda kv: (kv[0] == "all", kv[0])):
-        a = np.asarray(values)
-        print(f"{kind:10s} {a[:, 0].mean():6.2f} {a[:, 1].mean():6.2f} {a[:, 2].mean():6.3f} {a[:, 3].mean():7.4f}")
+        a = np.asarray(values).mean(axis=0)
+        print(f"{kind:10s} {a[0]:6.2f} {a[1]:6.2f} {a[2]:6.3f} {a[3]:7.4f} {a[4]:11.2f} {a[5]:10.2f}")
 
 
 if __name__ == "__main__":
