@@ -157,7 +157,8 @@ class LiftFuser(Fuser):
     def projected(self, parts: list[tuple[tuple[str, ...], torch.Tensor]]) -> torch.Tensor:
         """The 1x1x1 projection of the statistics, as a sum of matrix products of each part with
         its columns of the weight: no concatenated copy of the statistics, nor one in oneDNN's
-        channels-last layout (together about a third of the fusion's time, measured)."""
+        channels-last layout (together 46 of the fuser's 142 ms a training step in a profile of
+        recon_lift_cpu at batch 4)."""
         weight = self.project.weight.flatten(1)
         out = None
         for statistics, volume in parts:
@@ -221,11 +222,11 @@ class _ViewStatistics(torch.autograd.Function):
     ``[B, V, C, ...]`` tensor, and backward fills and scatters into another of that size; here
     forward reduces view by view into one buffer, and backward gives each view its share of the
     mean and the gradient of the voxels where it is the minimum (maximum). Where several views
-    tie, each of them gets it (``torch.min`` picks one). On a batch of the posed dataset through
-    the trained recon_lift_cpu, ties were in the image's colours (which reach no parameter) and
-    where the carving saturates (zero gradient): the learned channels' gradients agreed with
-    autograd's to 1e-5 of their largest. The inputs may be strided views of maps, which autograd
-    then sums along depth.
+    tie, each of them gets it (``torch.min`` picks one). Measured once on a batch of the posed
+    dataset through the trained recon_lift_cpu: views tie at 32% of the voxels in the carving's
+    minimum and 3% in the features' (the image's colours, which reach no parameter), and the
+    gradients of the 8 learned channels, the rays' included, agreed with autograd's to 1e-5 of
+    their largest. The inputs may be strided views of maps, which autograd then sums along depth.
     """
 
     @staticmethod
