@@ -251,7 +251,11 @@ def _bench_training(spec, model, images, masks, autocast, repeats, device) -> di
     with peak_memory(device) as peak:
         enc = wall_seconds(encoder_step, repeats, warmup=1, device=device)
         full = wall_seconds(step, repeats, warmup=1, device=device)
+        # The update alone, on the last step's gradients: the part of a step that grows with the
+        # parameters, not with the images (the encoder's among them).
+        update = wall_seconds(optimizer.step, repeats, warmup=1, device=device)
     return {"train_step_s": full, "encoder_fwd_bwd_s": enc, "train_step_over_encoder": full / enc,
+            "optimizer_step_s": update,
             "train_samples_s": images.shape[0] / full, "peak_memory_training_mib": peak["mib"]}
 
 
@@ -309,6 +313,8 @@ def _print_table(result: dict[str, Any]) -> None:
         rows += [
             ("training step / encoder fwd+bwd", f"{result['train_step_over_encoder']:.3f}x "
              f"({result['train_step_s']:.3f} s / {result['encoder_fwd_bwd_s']:.3f} s)"),
+            ("  of it the optimizer's update / encoder fwd+bwd", f"{result['optimizer_step_s'] / result['encoder_fwd_bwd_s']:.3f}x "
+             f"({result['optimizer_step_s']:.3f} s)"),
             ("training samples/s", f"{result['train_samples_s']:.2f}"),
             ("peak memory, training steps", f"{result['peak_memory_training_mib']:.0f} MiB"),
         ]

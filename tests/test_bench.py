@@ -20,7 +20,7 @@ def test_bench_emits_every_figure_as_json(capsys):
                  "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     for key in ("model_over_encoder", "model_postproc_over_encoder", "throughput_samples_s",
-                "peak_memory_inference_mib", "train_step_over_encoder", "train_samples_s",
+                "peak_memory_inference_mib", "train_step_over_encoder", "optimizer_step_s", "train_samples_s",
                 "peak_memory_training_mib", "loader_samples_s", "loader_over_training", "generation_samples_s",
                 "folded_batchnorms", "fold_bn_max_abs_diff", "device"):
         assert key in result, key

@@ -46,6 +46,8 @@ model:
     # A fourth level (4^3, 64 channels) costs almost nothing at that size and gives the U-Net a
     # view of the whole object: val IoU after epoch 4 rose from 0.66 to 0.70 (same data and budget).
     # Doubling levels 1-3 ([8, 32, 64, 128]) bought nothing: test IoU 0.731 against 0.724.
+    # head_kernel 3 and a 16-channel first level ([16, 16, 32, 64]) each bought 0.006-0.010 at 12
+    # epochs, but the two together 0.864 against 0.861 at these 30 (one run each): not taken.
     params: {resolution: 64, channels: [8, 16, 32, 64], upsample: shuffle}
 train:
   # Measured: recon bench counts 10.6 training samples/s on two idle threads (76 s of steps for
