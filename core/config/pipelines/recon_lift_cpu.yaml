@@ -51,7 +51,9 @@ model:
     params: {resolution: 64, channels: [8, 16, 32, 64], upsample: shuffle}
 train:
   # Measured: recon bench counts 10.6 training samples/s on two idle threads (76 s of steps for
-  # 800 samples); runs took 127-170 s an epoch on one thread beside another training. Batch 4 against 8: test IoU 0.785 against 0.777 for the same time
+  # 800 samples); runs took 127-170 s an epoch on one thread beside another training, and a
+  # variant with more work a step (head_kernel 3, channels [16, 16, 32, 64]) 80-109 s on two idle
+  # threads, 46 minutes for these 30 epochs. Batch 4 against 8: test IoU 0.785 against 0.777 for the same time
   # (twice the steps); lr 0.002 at batch 8 gave 0.781. 20 epochs against 12: 0.809 against 0.791
   # (val IoU still rose 0.002-0.005 an epoch at epoch 12); 30 against 20, with the projected
   # statistics: 0.861 against 0.828 (with the turns).
