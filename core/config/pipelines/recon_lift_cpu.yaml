@@ -50,7 +50,7 @@ model:
     # epochs, but the two together 0.864 against 0.861 at these 30 (one run each): not taken.
     params: {resolution: 64, channels: [8, 16, 32, 64], upsample: shuffle}
 train:
-  # Measured: recon bench counts 10.6 training samples/s on two idle threads (76 s of steps for
+  # Measured: recon bench counts 12.1 training samples/s on two idle threads (66 s of steps for
   # 800 samples); runs took 127-170 s an epoch on one thread beside another training, and a
   # variant with more work a step (head_kernel 3, channels [16, 16, 32, 64]) 80-109 s on two idle
   # threads, 46 minutes for these 30 epochs. Batch 4 against 8: test IoU 0.785 against 0.777 for the same time
