@@ -205,6 +205,7 @@ def test_the_shuffle_heads_kernel_sets_which_voxels_children_it_reads(kernel):
 @pytest.mark.parametrize("side, params, match", [
     (12, {}, "divided by a power of two"),
     (16, {"channels": [4] * 6}, "divisible by 32"),
+    (8, {"upsample": "trilinear", "head_kernel": 3}, "head_kernel sets the shuffle head's kernel; with upsample 'trilinear'"),
 ])
 def test_unet3d_refuses_shapes_it_cannot_serve(side, params, match):
     ctx = BuildContext(VIEW_NAMES, 32, 16, FeatureSpec("volume", 3, (side,)))

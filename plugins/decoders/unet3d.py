@@ -54,6 +54,9 @@ class UNet3dDecoder(Decoder):
             )
         if d % 2 ** (len(ch) - 1):
             raise PipelineError(f"decoder 'unet3d': {len(ch)} levels need a lifted side divisible by {2 ** (len(ch) - 1)}, got {d}")
+        if params.upsample != "shuffle" and params.head_kernel != 1:
+            raise PipelineError("decoder 'unet3d': head_kernel sets the shuffle head's kernel; "
+                                f"with upsample {params.upsample!r} it would do nothing")
         self.factor, self.upsample = factor, params.upsample
         self.down = nn.ModuleList(
             [_block(ctx.input.channels, ch[0], bn)] + [_block(cin, cout, bn, stride=2) for cin, cout in zip(ch[:-1], ch[1:])]
