@@ -3,7 +3,7 @@
 # (and loses nothing measurable: the true masks' hull carved at 32^3 and upsampled scores the
 # same IoU as the one carved at 64^3 on randomly posed shapes, 0.741 against 0.740).
 # Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.861
-# after these 30 epochs, averaged over the views' 8 turns, against 0.740 for the visual hull from
+# after these 30 epochs (0.856 in a second run), averaged over the views' 8 turns, against 0.740 for the visual hull from
 # the true masks (0.851 from the model alone; 0.837 with 20 epochs and the statistics unprojected).
 # On the same kinds generated with pose none: 0.976 against the hull's 0.930.
 base: recon_lift
@@ -51,9 +51,8 @@ model:
     params: {resolution: 64, channels: [8, 16, 32, 64], upsample: shuffle}
 train:
   # Measured: recon bench counts 12.1 training samples/s on two idle threads (66 s of steps for
-  # 800 samples); runs took 127-170 s an epoch on one thread beside another training, and a
-  # variant with more work a step (head_kernel 3, channels [16, 16, 32, 64]) 80-109 s on two idle
-  # threads, 46 minutes for these 30 epochs. Batch 4 against 8: test IoU 0.785 against 0.777 for the same time
+  # 800 samples); runs took 127-170 s an epoch on one thread beside another training, and 71-86 s
+  # on two idle threads (38 minutes for these 30 epochs). Batch 4 against 8: test IoU 0.785 against 0.777 for the same time
   # (twice the steps); lr 0.002 at batch 8 gave 0.781. 20 epochs against 12: 0.809 against 0.791
   # (val IoU still rose 0.002-0.005 an epoch at epoch 12); 30 against 20, with the projected
   # statistics: 0.861 against 0.828 (with the turns).
