@@ -55,7 +55,7 @@ def ray_errors(checkpoint: Path, data: Path, split: str) -> dict[str, list[tuple
                 wrong = ((aux["hit"][:, i] > 0) != hit).float().mean(dim=(1, 2))
                 for b, kind in enumerate(batch["kinds"]):
                     h, both = hit[b], hit[b] & grid_hit[b]
-                    if both.any():
+                    if h.any():  # the grid's errors where both meet the object; none (nan) if the grid misses
                         off = ((entry[b] > 1) | (exit_[b] > 1))[h].float().mean()
                         rows[kind].append((float(entry[b][h].mean()), float(exit_[b][h].mean()), float(off), float(wrong[b]),
                                            float(grid_entry[b][both].mean()), float(grid_exit[b][both].mean())))
@@ -78,7 +78,7 @@ def main() -> None:
     print(f"{'kind':10s} {'entry':>6s} {'exit':>6s} {'off>1':>6s} {'hit':>7s} {'grid entry':>11s} {'grid exit':>10s}"
           "   (voxels of the lifted grid; shares)")
     for kind, values in sorted(rows.items(), key=lambda kv: (kv[0] == "all", kv[0])):
-        a = np.asarray(values).mean(axis=0)
+        a = np.nanmean(np.asarray(values), axis=0)
         print(f"{kind:10s} {a[0]:6.2f} {a[1]:6.2f} {a[2]:6.3f} {a[3]:7.4f} {a[4]:11.2f} {a[5]:10.2f}")
 
 

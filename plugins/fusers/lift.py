@@ -80,6 +80,7 @@ class LiftFuser(Fuser):
         self.resolution = params.resolution or ctx.resolution
         self.views = tuple(ctx.views)
         self.fusion = tuple(params.fusion)
+        self.reduced = tuple(s for s in self.fusion if s in _REDUCED)  # fused by _ViewStatistics
         # Each pair of views has its own channel, so pairs serve the pipeline's views only.
         self.any_views = "pairs" not in self.fusion
         self.sampling = params.sampling
@@ -141,9 +142,8 @@ class LiftFuser(Fuser):
             groups.append([interval_volume(hit[:, i], aux["near"][:, i], aux["far"][:, i], name, self.sharpness)[:, None]
                            for i, name in enumerate(views)])
         parts, weights = [], None  # (statistics, their volume [B, k, R', R', R'])
-        reduced = tuple(s for s in self.fusion if s in _REDUCED)
-        if reduced:
-            parts.append((reduced, _ViewStatistics.apply(reduced, len(groups), *(v for group in groups for v in group))))
+        if self.reduced:
+            parts.append((self.reduced, _ViewStatistics.apply(self.reduced, len(groups), *(v for group in groups for v in group))))
         if "attention" in self.fusion:
             scores = self.lift(self.score(features.flatten(0, 1)).unflatten(0, features.shape[:2]), views)
             weights = scores.softmax(dim=1)  # [B, V, 1, R', R', R']
@@ -157,8 +157,8 @@ class LiftFuser(Fuser):
     def projected(self, parts: list[tuple[tuple[str, ...], torch.Tensor]]) -> torch.Tensor:
         """The 1x1x1 projection of the statistics, as a sum of matrix products of each part with
         its columns of the weight: no concatenated copy of the statistics, nor one in oneDNN's
-        channels-last layout (together 46 of the fuser's 142 ms a training step in a profile of
-        recon_lift_cpu at batch 4)."""
+        channels-last layout (the two took 46 ms of a 450 ms training step in a one-off
+        torch.profiler run of recon_lift_cpu at batch 4 on two threads)."""
         weight = self.project.weight.flatten(1)
         out = None
         for statistics, volume in parts:
