@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 import torch
 
-from recon.core import BuildContext, FeatureSpec, PipelineError, ShapeError, build_model, build_stage, load_pipeline
+from recon.core import BuildContext, FeatureSpec, PipelineError, Reconstructor, ShapeError, build_model, build_stage, load_pipeline
 from recon.core.geometry import VIEW_NAMES, VIEWS, extrude, hull_intervals, lift, ray_intervals, sampling_grid, visual_hull
+from recon.core.model.functional import fold_children, unfold_children
 from recon.plugins.fusers.lift import _CARVED_AT_ZERO
 
 from test_geometry import solid_ball
@@ -378,6 +379,47 @@ def test_pairs_compare_the_channels_asked_and_serve_the_pipelines_views_only():
         lift_fuser(map_channels=3, fusion=["pairs"], intervals=True)
     with pytest.raises(PipelineError, match="pair_channels: 4 channels asked, but .* has 3 past the intervals'"):
         lift_fuser(map_channels=6, fusion=["pairs"], intervals=True, pair_channels=4)
+
+
+def test_fold_children_gives_each_voxels_children_as_channels_in_unfold_order():
+    x = torch.randn(2, 3, 8, 8, 8)
+    folded = fold_children(x, 2)
+    assert folded.shape == (2, 24, 4, 4, 4)
+    # channel c * 8 + 4i + 2j + k of voxel (X, Y, Z) is child (2X + i, 2Y + j, 2Z + k) of channel c
+    assert folded[1, 2 * 8 + 4 * 1 + 2 * 0 + 1, 3, 0, 2] == x[1, 2, 7, 0, 5]
+    for c in range(3):
+        torch.testing.assert_close(unfold_children(folded[:, 8 * c:8 * (c + 1)], 2), x[:, c])
+
+
+def test_image_pairs_compare_the_rgb_at_the_finer_side_each_voxel_taking_its_childrens():
+    images, features = torch.rand(2, 5, 3, 16, 16), torch.randn(2, 5, 4, 8, 8)
+    fuser = lift_fuser(map_channels=4, size=8, resolution=8, fusion=["pairs"], pair_source="images", pair_resolution=16)
+    assert fuser.uses_images and fuser.out_spec == FeatureSpec("volume", 10 * 8, (8,))
+    fine = lift_fuser(map_channels=3, size=16, resolution=16, fusion=["pairs"])(images, VIEW_NAMES).fused
+    out = fuser(features, VIEW_NAMES, images=images).fused
+    torch.testing.assert_close(out, fold_children(fine, 2))
+    torch.testing.assert_close(fuser(torch.randn_like(features), VIEW_NAMES, images=images).fused, out)  # the maps not read
+    with pytest.raises(ShapeError, match="pair_source 'images' compares the views' images, but none were given"):
+        fuser(features, VIEW_NAMES)
+    with pytest.raises(PipelineError, match="pair_resolution: 12 is not a multiple of the lifted side 8"):
+        lift_fuser(map_channels=4, size=8, resolution=8, fusion=["pairs"], pair_resolution=12)
+    with pytest.raises(PipelineError, match="pair_channels: .* pair_source 'images' compares the images' RGB; leave it unset"):
+        lift_fuser(map_channels=4, fusion=["pairs"], pair_source="images", pair_channels=3)
+    assert not lift_fuser(map_channels=4, fusion=["mean", "pairs"]).uses_images
+
+
+def test_the_reconstructor_gives_its_images_to_a_fuser_that_reads_them():
+    ctx = BuildContext(VIEW_NAMES, 16, 16)
+    encoder = build_stage("encoder", {"type": "unet2d", "params": {"channels": [4, 8], "stride": 2, "out_channels": 4}}, ctx)
+    fuser = build_stage("fuser", {"type": "lift", "params": {"resolution": 8, "fusion": ["mean", "pairs"], "pair_source": "images",
+                                                            "pair_resolution": 16, "channels": 4}},
+                        BuildContext(VIEW_NAMES, 16, 16, encoder.out_spec))
+    decoder = build_stage("decoder", {"type": "unet3d", "params": {"channels": [4, 8]}}, BuildContext(VIEW_NAMES, 16, 16, fuser.out_spec))
+    model = Reconstructor(encoder, fuser, decoder, VIEW_NAMES).eval()
+    images = torch.rand(1, 5, 3, 16, 16)
+    with torch.no_grad():
+        expected = decoder(fuser(encoder(images), VIEW_NAMES, images=images).fused)
+        torch.testing.assert_close(model(images).logits, expected)
 
 
 def test_unet2d_appends_the_views_rgb_after_its_maps():

@@ -58,7 +58,7 @@ class Reconstructor(nn.Module):
             features = self.encoder(images, masks=masks)
         else:
             features = self.encoder(images)
-        fused = self.fuser(features, views)
+        fused = self.fuser(features, views, images=images) if self.fuser.uses_images else self.fuser(features, views)
         return ReconOutput(self.decoder(fused.fused), fused.weights, fused.aux)
 
     def auxiliary_losses(self, out: ReconOutput, target: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -86,8 +86,12 @@ class Fuser(Stage, nn.Module):
     out_spec: FeatureSpec
     # Whether the fuser serves any subset of the views it was built for, e.g. at inference.
     any_views: ClassVar[bool] = True
+    # A fuser that also reads the views' images ``[B, V, 3, H, W]`` themselves (to compare their
+    # colours at a finer grid than the encoder's maps, say) sets this; the reconstructor then
+    # passes ``images=``.
+    uses_images: ClassVar[bool] = False
 
-    def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:  # pragma: no cover
+    def forward(self, features: torch.Tensor, views: tuple[str, ...], images: Optional[torch.Tensor] = None) -> FusionOutput:  # pragma: no cover
         raise NotImplementedError
 
     def auxiliary_losses(self, aux: dict[str, Any], target: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -25,6 +25,7 @@ from torch import nn
 
 from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, PipelineError, ShapeError, hookimpl
 from recon.core.geometry import VIEW_NAMES, hull_intervals, interval_volume, lift, ray_intervals, resample_maps
+from recon.core.model.functional import fold_children
 
 Statistic = Literal["mean", "max", "min", "attention", "pairs"]
 # The fraction of the hull's span that an entry or exit map of zeros carves from its end of a ray,
@@ -48,6 +49,11 @@ class LiftParams(Params):
     sampling: Literal["bilinear", "nearest"] = "bilinear"
     pair_channels: Optional[int] = Field(None, ge=1, description="pairs compare only the maps' last N channels "
                                          "(3: the RGB that unet2d's image option appends); none: all past the intervals'")
+    pair_source: Literal["features", "images"] = Field("features", description="what pairs compare: the encoder's maps, "
+                                                       "or the views' images themselves (their RGB at full resolution)")
+    pair_resolution: Optional[int] = Field(None, ge=2, description="side at which pairs compare, a multiple f of "
+                                           "resolution: each lifted voxel's f^3 children give f^3 channels a pair; "
+                                           "default: resolution")
     intervals: bool = Field(False, description="read channels 0-2 as each ray's hit, entry and exit depth; "
                             "lift the soft interval as one more channel, supervised by the target's")
     interval_weight: float = Field(1.0, ge=0, description="weight of the intervals' loss terms in training")
@@ -99,16 +105,25 @@ class LiftFuser(Fuser):
             raise PipelineError("fuser 'lift' at model.fuser.params.fusion: 'pairs' compares the features past the "
                                 f"intervals' 3 channels, and {ctx.input.describe()} has no more; give the encoder "
                                 "out_channels > 3")
+        if params.pair_channels and params.pair_source == "images":
+            raise PipelineError("fuser 'lift' at model.fuser.params.pair_channels: it picks the maps' channels that "
+                                "pairs compare, and pair_source 'images' compares the images' RGB; leave it unset")
         if params.pair_channels and params.pair_channels > c - 3 * self.intervals:
             raise PipelineError(f"fuser 'lift' at model.fuser.params.pair_channels: {params.pair_channels} channels asked, "
                                 f"but {ctx.input.describe()} has {c - 3 * self.intervals} past the intervals'")
         self.compared = slice(c - params.pair_channels if params.pair_channels else 3 * self.intervals, c)
         r = self.resolution
+        self.pair_resolution = params.pair_resolution or r
+        self.pair_factor = self.pair_resolution // r
+        if self.pair_factor * r != self.pair_resolution:
+            raise PipelineError(f"fuser 'lift' at model.fuser.params.pair_resolution: {self.pair_resolution} is not a "
+                                f"multiple of the lifted side {r}; each lifted voxel takes its children's pairs")
+        self.uses_images = "pairs" in self.fusion and params.pair_source == "images"
         # A voxel's attention score is a linear function of its lifted features, so it is the
         # lifted score of the map: scored in 2D, at h*w rather than R^3 points per view.
         self.score = nn.Conv2d(c, 1, 1) if "attention" in self.fusion else None
         # Each statistic's channels in the fused volume, in the order of `fusion`.
-        widths = [pairs if s == "pairs" else c + self.intervals for s in self.fusion]
+        widths = [pairs * self.pair_factor**3 if s == "pairs" else c + self.intervals for s in self.fusion]
         starts = [sum(widths[:i]) for i in range(len(widths))]
         self.columns = {s: range(a, a + w) for s, a, w in zip(self.fusion, starts, widths)}
         stacked = sum(widths)
@@ -127,7 +142,9 @@ class LiftFuser(Fuser):
         """Per-view maps ``[B, V, C, h, w]`` to per-view volumes ``[B, V, C, R', R', R']``."""
         return torch.stack(self.lifted(features, views), dim=1)
 
-    def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:
+    def forward(self, features: torch.Tensor, views: tuple[str, ...], images: Optional[torch.Tensor] = None) -> FusionOutput:
+        if self.uses_images and images is None:
+            raise ShapeError("fuser 'lift': pair_source 'images' compares the views' images, but none were given")
         if not self.any_views and tuple(views) != self.views:
             raise ShapeError(f"fuser 'lift': fusion 'pairs' has a channel for each pair of the pipeline's views, "
                              f"so it needs those views in that order ({', '.join(self.views)}), got {', '.join(views)}")
@@ -149,10 +166,18 @@ class LiftFuser(Fuser):
             weights = scores.softmax(dim=1)  # [B, V, 1, R', R', R']
             parts.append((("attention",), torch.cat([sum(w * v for w, v in zip(weights.unbind(1), group)) for group in groups], dim=1)))
         if "pairs" in self.fusion:
-            # The features only: the ray channels of two views describe different rays.
-            parts.append((("pairs",), _pairwise_distances([v[:, self.compared] for v in volumes])))
+            parts.append((("pairs",), self.pairs(images if self.uses_images else features, views)))
         fused = self.projected(parts) if self.project is not None else self.concatenated(parts)
         return FusionOutput(fused, weights.squeeze(2) if weights is not None else None, aux)
+
+    def pairs(self, source: torch.Tensor, views: tuple[str, ...]) -> torch.Tensor:
+        """Each pair of views' colour (feature) difference at the pair side, each lifted voxel's
+        children as channels: ``[B, V(V-1)/2 * f^3, R', R', R']``."""
+        # The features only: the ray channels of two views describe different rays.
+        maps = source if self.uses_images else source[:, :, self.compared]
+        volumes = [lift(maps[:, i], name, self.pair_resolution, self.sampling) for i, name in enumerate(views)]
+        distances = _pairwise_distances(volumes)
+        return fold_children(distances, self.pair_factor) if self.pair_factor > 1 else distances
 
     def projected(self, parts: list[tuple[tuple[str, ...], torch.Tensor]]) -> torch.Tensor:
         """The 1x1x1 projection of the statistics, as a sum of matrix products of each part with
