@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from recon.core import BuildContext, FeatureSpec, PipelineError, Reconstructor, ShapeError, build_model, build_stage, load_pipeline
-from recon.core.geometry import VIEW_NAMES, VIEWS, extrude, hull_intervals, lift, ray_intervals, sampling_grid, visual_hull
+from recon.core.geometry import (VIEW_NAMES, VIEWS, extrude, hull_intervals, interval_volume, lift, ray_intervals, sampling_grid,
+                                 visual_hull)
 from recon.core.model.functional import fold_children, unfold_children
 from recon.plugins.fusers.lift import _CARVED_AT_ZERO
 
@@ -143,9 +144,10 @@ def test_views_that_tie_each_get_the_gradient_of_their_minimum():
 
 
 @pytest.mark.parametrize("intervals", [False, True])
-def test_the_projection_is_the_1x1x1_convolution_of_the_statistics_in_their_order(intervals):
+@pytest.mark.parametrize("fusion", [["min", "pairs", "mean", "max"], ["views", "max", "pairs"]])
+def test_the_projection_is_the_1x1x1_convolution_of_the_statistics_in_their_order(intervals, fusion):
     torch.manual_seed(0)
-    fusion, features = ["min", "pairs", "mean", "max"], torch.randn(2, 5, 5, 8, 8)
+    features = torch.randn(2, 5, 5, 8, 8)
     params = dict(map_channels=5, size=8, resolution=8, fusion=fusion, intervals=intervals)
     projected, statistics = lift_fuser(channels=6, **params), lift_fuser(**params)
     expected = projected.project(statistics(features, VIEW_NAMES).fused)
@@ -370,7 +372,7 @@ def test_pairs_compare_the_channels_asked_and_serve_the_pipelines_views_only():
     torch.testing.assert_close(last(features, VIEW_NAMES).fused,
                                lift_fuser(map_channels=2, size=8, resolution=8, fusion=["pairs"])(features[:, :, 4:], VIEW_NAMES).fused)
     assert not last.any_views and lift_fuser(map_channels=4, fusion=["mean"]).any_views
-    with pytest.raises(ShapeError, match=r"a channel for each pair of the pipeline's views.*\(front, left, right, back, top\), got top, front"):
+    with pytest.raises(ShapeError, match=r"fusion 'pairs' has channels for each of the pipeline's views.*\(front, left, right, back, top\), got top, front"):
         last(features[:, [4, 0]], ("top", "front"))
     ctx = BuildContext(("front",), 32, 16, FeatureSpec("spatial", 4, (16, 16)))
     with pytest.raises(PipelineError, match="'pairs' compares views two by two, but the pipeline has one view"):
@@ -379,6 +381,23 @@ def test_pairs_compare_the_channels_asked_and_serve_the_pipelines_views_only():
         lift_fuser(map_channels=3, fusion=["pairs"], intervals=True)
     with pytest.raises(PipelineError, match="pair_channels: 4 channels asked, but .* has 3 past the intervals'"):
         lift_fuser(map_channels=6, fusion=["pairs"], intervals=True, pair_channels=4)
+
+
+@pytest.mark.parametrize("intervals", [False, True])
+def test_views_gives_each_view_its_own_channels_view_by_view(intervals):
+    features = torch.randn(1, 5, 4, 8, 8)
+    fuser = lift_fuser(map_channels=4, size=8, resolution=8, fusion=["views"], intervals=intervals)
+    width = 4 + intervals
+    assert fuser.out_spec == FeatureSpec("volume", 5 * width, (8,)) and not fuser.any_views
+    out = fuser(features, VIEW_NAMES)
+    for i, name in enumerate(VIEW_NAMES):
+        own = out.fused[:, i * width:(i + 1) * width]
+        torch.testing.assert_close(own[:, :4], lift(features[:, i], name, 8))
+        if intervals:  # then the view's carving, as the min over views reads it
+            hit = torch.sigmoid(out.aux["hit"][:, i])
+            torch.testing.assert_close(own[:, 4], interval_volume(hit, out.aux["near"][:, i], out.aux["far"][:, i], name, 4.0))
+    with pytest.raises(ShapeError, match=r"fusion 'views' has channels for each of the pipeline's views"):
+        fuser(features[:, :4], VIEW_NAMES[:4])
 
 
 def test_fold_children_gives_each_voxels_children_as_channels_in_unfold_order():

@@ -27,7 +27,8 @@ from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, P
 from recon.core.geometry import VIEW_NAMES, hull_intervals, interval_volume, lift, ray_intervals, resample_maps
 from recon.core.model.functional import fold_children
 
-Statistic = Literal["mean", "max", "min", "attention", "pairs"]
+Statistic = Literal["mean", "max", "min", "attention", "pairs", "views"]
+_PER_VIEW = ("pairs", "views")  # statistics with channels of their own for each view (pair)
 # The fraction of the hull's span that an entry or exit map of zeros carves from its end of a ray,
 # so that a fresh encoder starts near the hull rather than carving it away. The fraction is the map
 # plus this, unbounded: a sigmoid of it saturated at the hull's ends, where most rays of a round
@@ -43,7 +44,8 @@ class LiftParams(Params):
     fusion: list[Statistic] = Field(
         default_factory=lambda: ["mean", "max"], min_length=1,
         description="per-voxel statistics over views, concatenated; attention: learned per-voxel softmax over views; "
-                    "pairs: each pair of views' mean squared feature difference (V(V-1)/2 channels)",
+                    "pairs: each pair of views' mean squared feature difference (V(V-1)/2 channels); "
+                    "views: each view's lifted features as channels of its own (V(C+1) with intervals)",
     )
     channels: Optional[int] = Field(None, ge=1, description="1x1x1 projection of the statistics to C'; none: keep them")
     sampling: Literal["bilinear", "nearest"] = "bilinear"
@@ -87,8 +89,9 @@ class LiftFuser(Fuser):
         self.views = tuple(ctx.views)
         self.fusion = tuple(params.fusion)
         self.reduced = tuple(s for s in self.fusion if s in _REDUCED)  # fused by _ViewStatistics
-        # Each pair of views has its own channel, so pairs serve the pipeline's views only.
-        self.any_views = "pairs" not in self.fusion
+        # Each view (pair of views) has its own channels, so these serve the pipeline's views only.
+        self.per_view = [s for s in self.fusion if s in _PER_VIEW]
+        self.any_views = not self.per_view
         self.sampling = params.sampling
         self.intervals, self.interval_weight, self.sharpness = params.intervals, params.interval_weight, params.sharpness
         c = ctx.input.channels
@@ -123,7 +126,8 @@ class LiftFuser(Fuser):
         # lifted score of the map: scored in 2D, at h*w rather than R^3 points per view.
         self.score = nn.Conv2d(c, 1, 1) if "attention" in self.fusion else None
         # Each statistic's channels in the fused volume, in the order of `fusion`.
-        widths = [pairs * self.pair_factor**3 if s == "pairs" else c + self.intervals for s in self.fusion]
+        per_statistic = {"pairs": pairs * self.pair_factor**3, "views": len(ctx.views) * (c + self.intervals)}
+        widths = [per_statistic.get(s, c + self.intervals) for s in self.fusion]
         starts = [sum(widths[:i]) for i in range(len(widths))]
         self.columns = {s: range(a, a + w) for s, a, w in zip(self.fusion, starts, widths)}
         stacked = sum(widths)
@@ -146,8 +150,8 @@ class LiftFuser(Fuser):
         if self.uses_images and images is None:
             raise ShapeError("fuser 'lift': pair_source 'images' compares the views' images, but none were given")
         if not self.any_views and tuple(views) != self.views:
-            raise ShapeError(f"fuser 'lift': fusion 'pairs' has a channel for each pair of the pipeline's views, "
-                             f"so it needs those views in that order ({', '.join(self.views)}), got {', '.join(views)}")
+            raise ShapeError(f"fuser 'lift': fusion {' and '.join(map(repr, self.per_view))} has channels for each of the "
+                             f"pipeline's views, so it needs those views in that order ({', '.join(self.views)}), got {', '.join(views)}")
         volumes = self.lifted(features, views)
         groups, aux = [volumes], None
         if self.intervals:
@@ -167,6 +171,10 @@ class LiftFuser(Fuser):
             parts.append((("attention",), torch.cat([sum(w * v for w, v in zip(weights.unbind(1), group)) for group in groups], dim=1)))
         if "pairs" in self.fusion:
             parts.append((("pairs",), self.pairs(images if self.uses_images else features, views)))
+        if "views" in self.fusion:
+            # View by view: its features, then its carving. Which view saw what is what the
+            # statistics over views, symmetric in them, cannot tell the 3D network.
+            parts.append((("views",), torch.cat([v for per_view in zip(*groups) for v in per_view], dim=1)))
         fused = self.projected(parts) if self.project is not None else self.concatenated(parts)
         return FusionOutput(fused, weights.squeeze(2) if weights is not None else None, aux)
 
