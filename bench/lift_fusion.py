@@ -15,16 +15,13 @@ from __future__ import annotations
 
 import argparse
 import functools
-import statistics
-from typing import Any, Callable
 
 import torch
 
 from recon.core import FusionOutput, build_model, load_pipeline
-from recon.core.bench import random_init, wall_seconds
-from recon.core.engine.device import fast_layout, make_optimizer
+from recon.core.bench import alternate, random_init, random_target, training_step
+from recon.core.engine.device import fast_layout
 from recon.core.geometry import camera_to_grid, interval_volume, resample_maps
-from recon.core.model.builder import build_loss
 from recon.plugins.fusers.lift import LiftFuser, _pairwise_distances
 
 _PLAIN = {"mean": lambda v: v.mean(dim=1), "max": lambda v: v.max(dim=1).values, "min": lambda v: v.min(dim=1).values}
@@ -50,14 +47,6 @@ def plain_fusion(fuser: LiftFuser, features: torch.Tensor, views: tuple[str, ...
             stats += [_PLAIN[statistic](volumes) for volumes in groups]
     fused = torch.cat(stats, dim=1)
     return FusionOutput(fuser.project(fused) if fuser.project is not None else fused, None, aux)
-
-
-def _alternate(runs: dict[str, Callable[[], Any]], repeats: int, rounds: int) -> dict[str, float]:
-    times = {name: [] for name in runs}
-    for _ in range(rounds):
-        for name, run in runs.items():
-            times[name].append(wall_seconds(run, repeats, warmup=1))
-    return {name: statistics.median(t) for name, t in times.items()}
 
 
 def main() -> None:
@@ -89,27 +78,21 @@ def main() -> None:
 
     for a, b in zip(fusion_step(fuser), fusion_step(plain_forward)):  # random maps: no two views tie
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
-    fusion = _alternate({"recon": lambda: fusion_step(fuser), "plain": lambda: fusion_step(plain_forward)},
+    fusion = alternate({"recon": lambda: fusion_step(fuser), "plain": lambda: fusion_step(plain_forward)},
                         args.repeats, args.rounds)
 
     # The whole training step, as the trainer runs it (its loss and the fuser's ray terms), with
     # the fuser's forward swapped.
     images = torch.randn(batch, len(views), 3, spec.data.image_size, spec.data.image_size)
-    target = (torch.rand(batch, *(spec.data.resolution,) * 3) > 0.8).float()
-    loss_fn = build_loss(spec)
-    optimizer = make_optimizer(list(model.parameters()), spec.train.optimizer, spec.train.lr, spec.train.weight_decay)
+    one_step, _ = training_step(spec, model, images, random_target(spec, batch))
 
     def train_step(plain: bool):
         if plain:
             fuser.forward = plain_forward
-        optimizer.zero_grad(set_to_none=True)
-        out = model(images, views)
-        loss = loss_fn(out.logits, target) + sum(model.auxiliary_losses(out, target).values())
-        loss.backward()
-        optimizer.step()
+        one_step()
         fuser.__dict__.pop("forward", None)
 
-    step = _alternate({"recon": lambda: train_step(False), "plain": lambda: train_step(True)}, args.repeats, args.rounds)
+    step = alternate({"recon": lambda: train_step(False), "plain": lambda: train_step(True)}, args.repeats, args.rounds)
     where = f"batch {batch}, {args.threads} thread(s)"
     for what, t in (("the lift fuser forward and backward", fusion), ("a training step", step)):
         print(f"{spec.name}, {what} at {where}: recon {t['recon'] * 1e3:.1f} ms, plain {t['plain'] * 1e3:.1f} ms, "

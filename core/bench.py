@@ -226,10 +226,22 @@ def _flops(fn: Callable[[], Any]) -> float:
     return float(counter.get_total_flops())
 
 
-def _bench_training(spec, model, images, masks, autocast, repeats, device) -> dict[str, Any]:
+def alternate(runs: dict[str, Callable[[], Any]], repeats: int, rounds: int) -> dict[str, float]:
+    """Each run's median wall time over ``rounds`` rounds that time the runs in turn: on a noisy
+    machine two things timed one after the other differ by more than many changes do."""
+    times = {name: [] for name in runs}
+    for _ in range(rounds):
+        for name, run in runs.items():
+            times[name].append(wall_seconds(run, repeats, warmup=1))
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
+def training_step(spec, model, images: torch.Tensor, target: torch.Tensor, masks=None, autocast=nullcontext(),
+                  device: torch.device = torch.device("cpu")) -> tuple[Callable[[], None], torch.optim.Optimizer]:
+    """One optimizer step as the trainer takes it (the pipeline's loss plus the fuser's own terms),
+    on a fixed batch, and its optimizer."""
     views = tuple(spec.data.views)
     loss_fn = build_loss(spec).to(device)
-    target = (torch.rand(images.shape[0], *(spec.data.resolution,) * 3) > 0.8).float().to(device)
     optimizer = make_optimizer([p for p in model.parameters() if p.requires_grad], spec.train.optimizer,
                                spec.train.lr, spec.train.weight_decay)
     fast_layout(model, device)  # as the trainer lays the model out
@@ -238,9 +250,20 @@ def _bench_training(spec, model, images, masks, autocast, repeats, device) -> di
     def step():
         optimizer.zero_grad(set_to_none=True)
         with autocast:
-            loss = loss_fn(model(images, views, masks=masks).logits, target)
+            out = model(images, views, masks=masks)
+            loss = loss_fn(out.logits, target) + sum(model.auxiliary_losses(out, target).values())
         loss.backward()
         optimizer.step()
+
+    return step, optimizer
+
+
+def random_target(spec, batch: int, device: torch.device = torch.device("cpu")) -> torch.Tensor:
+    return (torch.rand(batch, *(spec.data.resolution,) * 3) > 0.8).float().to(device)
+
+
+def _bench_training(spec, model, images, masks, autocast, repeats, device) -> dict[str, Any]:
+    step, optimizer = training_step(spec, model, images, random_target(spec, images.shape[0], device), masks, autocast, device)
 
     def encoder_step():
         model.zero_grad(set_to_none=True)
