@@ -4,9 +4,9 @@
         --variant views 'model.fuser.params.fusion=[min,max,mean,pairs,views]'
 
 Each variant is a name and ``--set`` overrides of the pipeline. Every model is built with random
-weights and takes the trainer's step (its loss and the fuser's own terms, backward, the
-optimizer's update) on the same random batch; the models take turns, in rounds, and each figure
-is a median. Printed: each variant's step time and its ratio to the pipeline's.
+weights and takes the trainer's step (in the variant's precision: its loss and the fuser's own
+terms, backward, the optimizer's update) on the same random batch; the models take turns, in
+rounds, and each figure is a median. Printed: each variant's step time and its ratio to the pipeline's.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import torch
 
 from recon.core import build_model, load_pipeline
 from recon.core.bench import alternate, random_init, random_target, training_step
+from recon.core.engine.device import autocast
 
 
 def main() -> None:
@@ -39,7 +40,8 @@ def main() -> None:
         batch = args.batch or batch or spec.train.batch_size  # every variant on the pipeline's batch
         size = spec.data.image_size
         images = torch.randn(batch, len(spec.data.views), 3, size, size, generator=torch.Generator().manual_seed(0))
-        steps[name], _ = training_step(spec, build_model(spec), images, random_target(spec, batch))
+        steps[name], _ = training_step(spec, build_model(spec), images, random_target(spec, batch),
+                                       autocast=autocast(spec.train, torch.device("cpu")))
     times = alternate(steps, args.repeats, args.rounds)
     base = times["pipeline"]
     print(f"{args.pipeline}, a training step at batch {batch}, {args.threads} thread(s), median of {args.rounds} rounds:")
