@@ -425,6 +425,8 @@ def test_image_pairs_compare_the_rgb_at_the_finer_side_each_voxel_taking_its_chi
     with pytest.raises(PipelineError, match="pair_channels: .* pair_source 'images' compares the images' RGB; leave it unset"):
         lift_fuser(map_channels=4, fusion=["pairs"], pair_source="images", pair_channels=3)
     assert not lift_fuser(map_channels=4, fusion=["mean", "pairs"]).uses_images
+    with pytest.raises(PipelineError, match="pair_resolution: it sets how pairs compare, and fusion has no 'pairs'"):
+        lift_fuser(map_channels=4, fusion=["mean"], pair_resolution=32)
 
 
 def test_the_reconstructor_gives_its_images_to_a_fuser_that_reads_them():

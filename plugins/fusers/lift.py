@@ -108,6 +108,11 @@ class LiftFuser(Fuser):
             raise PipelineError("fuser 'lift' at model.fuser.params.fusion: 'pairs' compares the features past the "
                                 f"intervals' 3 channels, and {ctx.input.describe()} has no more; give the encoder "
                                 "out_channels > 3")
+        given = [k for k in ("pair_channels", "pair_source", "pair_resolution")
+                 if getattr(params, k) != LiftParams.model_fields[k].default]
+        if given and "pairs" not in self.fusion:
+            raise PipelineError(f"fuser 'lift' at model.fuser.params.{given[0]}: it sets how pairs compare, "
+                                "and fusion has no 'pairs'")
         if params.pair_channels and params.pair_source == "images":
             raise PipelineError("fuser 'lift' at model.fuser.params.pair_channels: it picks the maps' channels that "
                                 "pairs compare, and pair_source 'images' compares the images' RGB; leave it unset")
