@@ -7,6 +7,7 @@ import json
 import pytest
 import torch
 
+from recon.core import load_pipeline
 from recon.core.cli import main
 from recon.core.engine.checkpoint import read_checkpoint
 from recon.core.engine.train import Interrupted, NonFiniteLoss, resume, start
@@ -134,3 +135,21 @@ def test_recon_run_does_the_whole_job(tmp_path, tiny_data, capsys):
     for name in ("pipeline.yaml", "metrics.jsonl", "checkpoints/last.pt", "checkpoints/best.pt",
                  "report.json", "report.html"):
         assert (tmp_path / "run" / name).is_file(), name
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_cpu_bfloat16_auto_follows_what_the_cpu_computes_natively(monkeypatch, native):
+    from recon.core.engine import device as dev
+
+    monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: {"avx512_bf16": native, "amx_bf16": False})
+    cpu = torch.device("cpu")
+    auto = load_pipeline("recon_lift_cpu", ["train.amp=true", "train.amp_cpu_bfloat16=auto"]).train
+    assert dev.amp_dtype(auto, cpu) == (torch.bfloat16 if native else None)
+    assert dev.precision_note(auto, cpu) == ("training on cpu in bfloat16 autocast (train.amp_cpu_bfloat16 auto: this CPU has native bfloat16)"
+                                             if native else
+                                             "training on cpu in float32 (train.amp_cpu_bfloat16 auto: this CPU has no native bfloat16)")
+    # Asked for outright, bfloat16 is used on any CPU; amp off is float32 whatever the setting.
+    assert dev.amp_dtype(load_pipeline("recon_lift_cpu", ["train.amp=true", "train.amp_cpu_bfloat16=true"]).train, cpu) == torch.bfloat16
+    assert dev.amp_dtype(load_pipeline("recon_lift_cpu", ["train.amp=false", "train.amp_cpu_bfloat16=auto"]).train, cpu) is None
+    with pytest.raises(Exception, match="amp_cpu_bfloat16"):
+        load_pipeline("recon_lift_cpu", ["train.amp_cpu_bfloat16=sometimes"])

@@ -32,7 +32,9 @@ class TrainSpec(Strict):
     scheduler: Literal["cosine", "none"] = "cosine"
     accumulation_steps: int = Field(2, ge=1)
     amp: bool = Field(True, description="mixed precision: float16 with a gradient scaler on CUDA")
-    amp_cpu_bfloat16: bool = Field(False, description="bfloat16 autocast on CPU when amp is on")
+    amp_cpu_bfloat16: Union[bool, Literal["auto"]] = Field(
+        False, description="bfloat16 autocast on CPU when amp is on; auto: only where the CPU computes bfloat16 "
+                           "natively (AVX512-BF16 or AMX-BF16), float32 elsewhere, where emulated bfloat16 is slower")
     early_stopping_patience: int = Field(15, ge=0, description="epochs without a better val IoU; 0 = off")
     grad_clip: Optional[float] = Field(None, gt=0)
     device: str = Field("auto", description="auto, cpu, cuda or cuda:N")

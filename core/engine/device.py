@@ -35,13 +35,30 @@ def pick_device(name: str) -> torch.device:
     return device
 
 
+def native_bfloat16() -> bool:
+    """Whether this CPU computes bfloat16 itself (oneDNN's AVX512-BF16 or AMX kernels)."""
+    capabilities = torch.cpu.get_capabilities() if hasattr(torch.cpu, "get_capabilities") else {}
+    return bool(capabilities.get("avx512_bf16") or capabilities.get("amx_bf16"))
+
+
 def amp_dtype(train: TrainSpec, device: torch.device):
-    """float16 on CUDA, bfloat16 on the CPU when asked for; None means full precision."""
+    """float16 on CUDA, bfloat16 on the CPU when asked for (``auto``: where the CPU has it
+    natively); None means full precision."""
     if not train.amp:
         return None
     if device.type == "cuda":
         return torch.float16
-    return torch.bfloat16 if train.amp_cpu_bfloat16 else None
+    wanted = native_bfloat16() if train.amp_cpu_bfloat16 == "auto" else train.amp_cpu_bfloat16
+    return torch.bfloat16 if wanted else None
+
+
+def precision_note(train: TrainSpec, device: torch.device) -> str:
+    dtype = amp_dtype(train, device)
+    name = {None: "float32", torch.float16: "float16 autocast", torch.bfloat16: "bfloat16 autocast"}[dtype]
+    why = ""
+    if device.type == "cpu" and train.amp and train.amp_cpu_bfloat16 == "auto":
+        why = " (train.amp_cpu_bfloat16 auto: " + ("this CPU has native bfloat16)" if dtype else "this CPU has no native bfloat16)")
+    return f"training on {device} in {name}{why}"
 
 
 def autocast(train: TrainSpec, device: torch.device):

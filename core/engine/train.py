@@ -35,7 +35,7 @@ from . import distributed
 from .checkpoint import (read_checkpoint, rng_state, save_checkpoint, set_rng_state, stored_pipeline,
                          update_checkpoint, without_pretrained)
 from .datasets import open_split
-from .device import fast_layout, free_cached_memory, grad_scaler, make_optimizer, pick_device
+from .device import fast_layout, free_cached_memory, grad_scaler, make_optimizer, pick_device, precision_note
 from .loop import forward, make_loader, predict, to_device
 from .progress import TrainingDisplay
 from .run_folder import RunFolder
@@ -216,6 +216,8 @@ class Trainer:
             return self._without_training()
         t = self.cfg
         self.writer = _optional_tensorboard(self.run) if self.dist.is_main else None
+        if self.dist.is_main:
+            self.display.print(precision_note(t, self.device))
         stopped = "finished"
         try:
             while self.epoch < t.epochs:
