@@ -56,11 +56,15 @@ train:
   # (twice the steps); lr 0.002 at batch 8 gave 0.781. 20 epochs against 12: 0.809 against 0.791
   # (val IoU still rose 0.002-0.005 an epoch at epoch 12); 30 against 20, with the projected
   # statistics: 0.861 against 0.828 (with the turns).
-  epochs: 30
+  # 40 epochs in bfloat16 where the CPU has it natively (AVX512-BF16 or AMX; float32 elsewhere):
+  # a training step 0.73x float32's on this CPU (bench/train_variants.py), so 40 epochs take about
+  # the time 30 did.
+  epochs: 40
   batch_size: 4
   accumulation_steps: 1
   lr: 0.001
-  amp: false
+  amp: true
+  amp_cpu_bfloat16: auto
   early_stopping_patience: 6
   device: cpu
 eval:
