@@ -2,10 +2,11 @@
 # whose last layer predicts each voxel's 8 children, so the 64^3 output costs no 64^3 convolutions
 # (and loses nothing measurable: the true masks' hull carved at 32^3 and upsampled scores the
 # same IoU as the one carved at 64^3 on randomly posed shapes, 0.741 against 0.740).
-# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.861
-# after these 30 epochs (0.856 in a second run), averaged over the views' 8 turns, against 0.740 for the visual hull from
-# the true masks (0.851 from the model alone; 0.837 with 20 epochs and the statistics unprojected).
-# On the same kinds generated with pose none: 0.976 against the hull's 0.930.
+# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.874
+# after these 40 epochs in bfloat16, averaged over the views' 8 turns, against 0.740 for the visual
+# hull from the true masks (30 epochs in float32: 0.861 and 0.856 in two runs, 0.851 from the
+# model alone; 0.837 with 20 epochs and the statistics unprojected).
+# On the same kinds generated with pose none, 30 epochs in float32: 0.976 against the hull's 0.930.
 base: recon_lift
 description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
 data:
@@ -56,9 +57,10 @@ train:
   # (twice the steps); lr 0.002 at batch 8 gave 0.781. 20 epochs against 12: 0.809 against 0.791
   # (val IoU still rose 0.002-0.005 an epoch at epoch 12); 30 against 20, with the projected
   # statistics: 0.861 against 0.828 (with the turns).
-  # 40 epochs in bfloat16 where the CPU has it natively (AVX512-BF16 or AMX; float32 elsewhere):
-  # a training step 0.73x float32's on this CPU (bench/train_variants.py), so 40 epochs take about
-  # the time 30 did.
+  # 40 epochs in bfloat16 where the CPU has it natively (AVX512-BF16 or AMX; float32 elsewhere,
+  # where emulated bfloat16 is slower): a training step 0.73x float32's on this CPU
+  # (bench/train_variants.py), so 40 take about the time 30 did; test IoU 0.874 against 0.861,
+  # in 52 minutes of epochs on two threads (61-84 s, median 75 s, two slowed by other jobs).
   epochs: 40
   batch_size: 4
   accumulation_steps: 1
@@ -70,6 +72,6 @@ train:
 eval:
   # Each test sample is also seen turned by the 7 other turns of the cube that map the five views
   # onto themselves, and the 8 predictions turned back and averaged: test IoU 0.861 against 0.851
-  # for the same model (0.837 against 0.831 for the 20-epoch one, 0.823 against 0.809 without photo-consistency and turned samples, 0.796
+  # for the 30-epoch model (0.837 against 0.831 for the 20-epoch one, 0.823 against 0.809 without photo-consistency and turned samples, 0.796
   # against 0.791 after 12 epochs), for 8 forward passes a sample.
   symmetries: true
