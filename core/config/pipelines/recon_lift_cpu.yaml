@@ -6,7 +6,7 @@
 # after these 40 epochs in bfloat16, averaged over the views' 8 turns, against 0.740 for the visual
 # hull from the true masks (30 epochs in float32: 0.861 and 0.856 in two runs, 0.851 from the
 # model alone; 0.837 with 20 epochs and the statistics unprojected).
-# On the same kinds generated with pose none, 30 epochs in float32: 0.976 against the hull's 0.930.
+# On the same kinds generated with pose none: 0.980 against the hull's 0.930 (30 epochs in float32: 0.976).
 base: recon_lift
 description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
 data:
