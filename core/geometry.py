@@ -337,6 +337,23 @@ def ray_intervals(voxels: torch.Tensor, view: str) -> tuple[torch.Tensor, torch.
     return hit, near, far
 
 
+def opposite_view(view: str, views: Sequence[str]) -> Optional[str]:
+    """The view among ``views`` that looks along ``view``'s axis from the other side, if any: its
+    rays are ``view``'s reversed, so it sees the surface where they leave the object."""
+    v = VIEWS[view]
+    return next((u for u in views if u in VIEWS and VIEWS[u].depth_axis == v.depth_axis
+                 and VIEWS[u].depth_sign == -v.depth_sign), None)
+
+
+def as_seen_from(maps: torch.Tensor, view: str, other: str) -> torch.Tensor:
+    """Maps ``[..., R, R]`` on ``view``'s rays in the image layout of ``other``, which looks along the
+    same axis (either way): each of ``other``'s pixels takes the value of the ray through it."""
+    if VIEWS[other].depth_axis != VIEWS[view].depth_axis:
+        raise ViewError(f"views {view!r} and {other!r} look along different axes, so they share no rays")
+    # Constant along the shared axis, so any depth slice of the other camera is the map.
+    return grid_to_camera(lift(maps, view, maps.shape[-1]), other)[..., 0]
+
+
 def hull_intervals(hits: torch.Tensor, views: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Where each view's rays enter and leave the visual hull of silhouettes ``hits`` ``[..., V, R, R]``
     (bool, one per name in ``views``, at the pixels of an ``R^3`` grid's views).

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from recon.core.geometry import (
-    VIEW_NAMES, ViewError, camera_to_grid, check_views, extrude, grid_to_camera, interval_volume, project_mask,
-    hull_intervals, ray_intervals, view_symmetries, visual_hull, world_to_image, voxel_centres,
+    VIEW_NAMES, ViewError, as_seen_from, camera_to_grid, check_views, extrude, grid_to_camera, interval_volume, project_mask,
+    hull_intervals, opposite_view, ray_intervals, view_symmetries, visual_hull, world_to_image, voxel_centres,
 )
 
 
@@ -110,6 +110,21 @@ def test_ray_intervals_measure_depth_from_the_camera():
     hit, near, far = ray_intervals(voxels, "back")  # looking along -y: meets y = 4 first
     assert (float(near[0, row, 7 - col]), float(far[0, row, 7 - col])) == (3 / 8, 6 / 8)
     assert float(near.sum()) == 3 / 8  # rays that hit nothing read 0
+
+
+def test_opposite_views_see_the_same_rays_from_the_other_side():
+    voxels = torch.from_numpy(np.random.default_rng(3).random((2, 8, 8, 8)) > 0.6)
+    assert [opposite_view(v, VIEW_NAMES) for v in VIEW_NAMES] == ["back", "right", "left", "front", None]
+    assert opposite_view("front", ("front", "left", "top")) is None
+    for view, other in (("front", "back"), ("left", "right"), ("right", "left")):
+        hit, near, far = ray_intervals(voxels, view)
+        other_hit, other_near, other_far = ray_intervals(voxels, other)
+        torch.testing.assert_close(as_seen_from(other_hit.float(), other, view), hit.float())
+        # Where one view's rays leave the object the other's enter it, depths counted the other way.
+        torch.testing.assert_close(torch.where(hit, 1 - as_seen_from(other_near, other, view), 0.0), far)
+        torch.testing.assert_close(torch.where(hit, 1 - as_seen_from(other_far, other, view), 0.0), near)
+    with pytest.raises(ViewError, match="look along different axes"):
+        as_seen_from(near, "front", "top")
 
 
 def test_hull_intervals_are_the_rays_through_the_visual_hull_and_bound_the_objects():

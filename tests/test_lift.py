@@ -288,6 +288,34 @@ def test_depths_at_the_ends_of_the_hulls_span_carve_the_visual_hull():
     assert float(fuser.auxiliary_losses(out.aux, voxels)["interval_depth"]) > 0.01
 
 
+def test_opposite_exits_are_read_off_the_opposite_views_entries():
+    voxels = ball_grid(16)
+    fuser = lift_fuser(map_channels=3, fusion=["min"], intervals=True, sharpness=50.0, exits="opposite")
+    maps = true_ray_maps(voxels, VIEW_NAMES)
+    looked_back = [i for i, view in enumerate(VIEW_NAMES) if view != "top"]
+    maps[:, looked_back, 2] = 7.0  # exits no ray could have: unread where the opposite view is given
+    out = fuser(maps, VIEW_NAMES)
+    np.testing.assert_array_equal(out.fused[0, 3].numpy() > 0.5, voxels[0].numpy() > 0.5)
+    assert float(fuser.auxiliary_losses(out.aux, voxels)["interval_depth"].detach()) < 1e-5
+    # An exit's error teaches the opposite view's entry, and the unread exits learn nothing.
+    wrong = true_ray_maps(voxels, VIEW_NAMES)
+    wrong[:, VIEW_NAMES.index("back"), 1] += 0.5
+    wrong.requires_grad_(True)
+    fuser.auxiliary_losses(fuser(wrong, VIEW_NAMES).aux, voxels)["interval_depth"].backward()
+    assert (wrong.grad[:, looked_back, 2] == 0).all()
+    assert wrong.grad[:, VIEW_NAMES.index("back"), 1].abs().sum() > 0
+    # A view with none looking back predicts its own exits, as with exits: predicted.
+    own = lift_fuser(map_channels=3, fusion=["min"], intervals=True, sharpness=50.0)
+    for views in (("front", "left", "top"), VIEW_NAMES[-1:]):
+        picked = maps[:, [VIEW_NAMES.index(v) for v in views]]
+        torch.testing.assert_close(fuser(picked, views).aux["far"], own(picked, views).aux["far"])
+
+
+def test_opposite_exits_need_intervals():
+    with pytest.raises(PipelineError, match=r"params.exits: .* intervals is false"):
+        lift_fuser(map_channels=3, exits="opposite")
+
+
 def test_wrong_intervals_cost_and_teach_the_encoder_maps():
     voxels = ball_grid(16)
     fuser = lift_fuser(map_channels=3, intervals=True, interval_weight=0.5)

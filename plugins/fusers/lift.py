@@ -7,7 +7,10 @@ is lifted as one more channel (so its per-voxel minimum over views is a visual h
 depth too), and training supervises the three maps with the target grid's own intervals. A
 view cannot see how far away the object is (it may be anywhere in the cube), only how its
 surface runs in depth; so entry and exit are read as fractions of the span that the hull of
-all the views' predicted silhouettes leaves each ray, which the other views fix.
+all the views' predicted silhouettes leaves each ray, which the other views fix. A view cannot see
+where its rays leave the object either; with ``exits: opposite`` a view whose opposite view is
+given (front and back, left and right) reads its exits off that view's entries, the same rays
+from the side that sees that surface, and predicts its own only where no view looks back.
 
 Each voxel samples each view's map where its centre projects (``recon.core.geometry.lift``), so
 the map and the grid may have any sizes, and the only geometry is the geometry module's: a
@@ -24,7 +27,8 @@ from pydantic import Field
 from torch import nn
 
 from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, PipelineError, ShapeError, hookimpl
-from recon.core.geometry import VIEW_NAMES, hull_intervals, interval_volume, lift, ray_intervals, resample_maps
+from recon.core.geometry import (VIEW_NAMES, as_seen_from, hull_intervals, interval_volume, lift, opposite_view,
+                                 ray_intervals, resample_maps)
 from recon.core.model.functional import fold_children
 
 Statistic = Literal["mean", "max", "min", "attention", "pairs", "views"]
@@ -58,6 +62,9 @@ class LiftParams(Params):
                                            "default: resolution")
     intervals: bool = Field(False, description="read channels 0-2 as each ray's hit, entry and exit depth; "
                             "lift the soft interval as one more channel, supervised by the target's")
+    exits: Literal["predicted", "opposite"] = Field("predicted", description="intervals: where each ray leaves the "
+                                                    "object; opposite: read off the opposite view's entries where "
+                                                    "that view is given, predicted elsewhere")
     interval_weight: float = Field(1.0, ge=0, description="weight of the intervals' loss terms in training")
     sharpness: float = Field(4.0, gt=0, description="slope of the soft interval's edges, per voxel")
 
@@ -94,6 +101,10 @@ class LiftFuser(Fuser):
         self.any_views = not self.per_view
         self.sampling = params.sampling
         self.intervals, self.interval_weight, self.sharpness = params.intervals, params.interval_weight, params.sharpness
+        self.exits = params.exits
+        if self.exits != "predicted" and not self.intervals:
+            raise PipelineError("fuser 'lift' at model.fuser.params.exits: it sets where the intervals' rays leave "
+                                "the object, and intervals is false")
         c = ctx.input.channels
         if self.intervals and c < 3:
             raise PipelineError(
@@ -218,14 +229,19 @@ class LiftFuser(Fuser):
         """Channels 0-2 at the grid's pixels ``[B, V, R', R']``: hit logits, entry and exit depths,
         the depths read as fractions of the predicted hull's span along each ray, counted from
         its ends (the span is a constant there: the silhouettes learn from their own loss, not
-        through the hull)."""
+        through the hull); with ``exits: opposite``, channel 2 goes unread where a view looks back."""
         head = resample_maps(features[:, :, :3].float(), self.resolution, self.sampling)
         with torch.no_grad():
             _, low, high = hull_intervals(head[:, :, 0] > 0, views)
         span = high - low
-        return {"hit": head[:, :, 0],
-                "near": low + span * (head[:, :, 1] + _CARVED_AT_ZERO),
-                "far": high - span * (head[:, :, 2] + _CARVED_AT_ZERO)}
+        near = low + span * (head[:, :, 1] + _CARVED_AT_ZERO)
+        far = high - span * (head[:, :, 2] + _CARVED_AT_ZERO)
+        if self.exits == "opposite":
+            # The opposite view's ray depths run the other way: its entry at depth d is an exit at 1 - d.
+            opposites = [opposite_view(name, views) for name in views]
+            far = torch.stack([far[:, i] if o is None else 1 - as_seen_from(near[:, views.index(o)], o, name)
+                               for i, (name, o) in enumerate(zip(views, opposites))], dim=1)
+        return {"hit": head[:, :, 0], "near": near, "far": far}
 
     def auxiliary_losses(self, aux: dict[str, Any], target: torch.Tensor) -> dict[str, torch.Tensor]:
         """Each view's hit (BCE) and entry and exit depths (L1 in grid sides, where the ray hits)
