@@ -354,7 +354,7 @@ def test_a_pipeline_with_intervals_adds_their_terms_to_its_losses():
     # Without intervals there is nothing to add.
     plain = build_model(load_pipeline("recon_lift_cpu", ["data.image_size=32", "data.resolution=32",
                                                          "model.fuser.params.resolution=16", "model.decoder.params.resolution=32",
-                                                         "model.fuser.params.intervals=false"]))
+                                                         "model.fuser.params.intervals=false", "model.fuser.params.exits=predicted"]))
     assert plain.auxiliary_losses(plain(torch.randn(1, 5, 3, 32, 32)), ball_grid(32)) == {}
 
 

@@ -12,7 +12,7 @@ model:
   fuser:
     type: lift
     params: {resolution: 32, fusion: [min, max, mean], pair_channels: null, channels: null, sampling: nearest,
-             intervals: false}
+             intervals: false, exits: predicted}
 # Training is recon_lift_cpu's batch 4, for the 12 epochs and without the turned samples it was
 # measured with: test IoU 0.798 on
 # the 1000-sample posed split averaged over the views' 8 turns (recon_lift_cpu's eval.symmetries),

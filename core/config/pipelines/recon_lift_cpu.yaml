@@ -41,7 +41,11 @@ model:
     # channels 16: the 46 statistics projected (1x1x1) before the 3D U-Net, whose first
     # convolution read all 46 at 32^3: a training step 1.29 against 1.54 s (recon bench, batch 8,
     # one thread), for test IoU 0.828 against 0.837 at 20 epochs; the time buys 30 epochs instead.
-    params: {resolution: 32, fusion: [min, max, mean, pairs], pair_channels: 3, channels: 16, intervals: true}
+    # exits opposite: front and back see the same rays from either side, as left and right do, so
+    # each view reads where its rays leave the object off the opposite view's entries (a surface
+    # that view sees) and only top guesses its own: test IoU after the 40 epochs 0.882 against
+    # 0.874 (prisms 0.803 against 0.770, pyramids 0.819 against 0.806, cubes 0.894 against 0.881).
+    params: {resolution: 32, fusion: [min, max, mean, pairs], pair_channels: 3, channels: 16, intervals: true, exits: opposite}
   decoder:
     type: unet3d
     # A fourth level (4^3, 64 channels) costs almost nothing at that size and gives the U-Net a
