@@ -479,3 +479,21 @@ def test_unet2d_appends_the_views_rgb_after_its_maps():
     images = torch.randn(2, 5, 3, 32, 32)
     maps = encoder(images)
     torch.testing.assert_close(maps[:, :, 5:], torch.nn.functional.avg_pool2d(images.flatten(0, 1), 2).unflatten(0, (2, 5)))
+
+
+@pytest.mark.parametrize("context", [False, True])
+def test_unet2d_context_lets_each_views_maps_read_the_others(context):
+    ctx = BuildContext(VIEW_NAMES, 16, 16)
+    encoder = build_stage("encoder", {"type": "unet2d", "params": {"channels": [4, 8], "stride": 2, "out_channels": 3,
+                                                                   "context": context}}, ctx).eval()
+    images = torch.randn(2, 5, 3, 16, 16)
+    changed = images.clone()
+    changed[:, 4] = torch.randn(2, 3, 16, 16)  # another top view
+    with torch.no_grad():
+        before, after = encoder(images), encoder(changed)
+        # The front's maps move with the top view only with context, and the views stay a set:
+        # turned around, each view's maps are the same.
+        assert torch.equal(before[:, 0], after[:, 0]) != context
+        torch.testing.assert_close(encoder(images.flip(1)), before.flip(1))
+        # Any number of views: one view's context is itself.
+        assert encoder(images[:, :1]).shape == (2, 1, 3, 8, 8)

@@ -22,6 +22,8 @@ class UNet2dParams(Params):
     batch_norm: bool = True
     image: bool = Field(False, description="append each view's RGB, averaged to the map's size, as 3 more channels "
                         "after the learned ones (what a photo-consistency statistic compares)")
+    context: bool = Field(False, description="the deepest level of each view also reads the mean over the views of "
+                          "their pooled deepest features (1x1, residual): each view's maps then know the others")
 
     @model_validator(mode="after")
     def _stride(self) -> "UNet2dParams":
@@ -59,6 +61,9 @@ class UNet2dEncoder(Encoder):
             for level in reversed(range(self.out_level, len(ch) - 1))
         )
         self.head = nn.Conv2d(ch[self.out_level], params.out_channels, 1)
+        # A view's depths are what it cannot see: how deep a flat face runs, the pose of the whole
+        # object, which the other views show. Their mean is symmetric in the views and takes any number.
+        self.context = nn.Conv2d(2 * ch[-1], ch[-1], 1) if params.context else None
         size = ctx.image_size
         for _ in range(self.out_level):
             size = -(-size // 2)  # a 3x3 convolution of stride 2 and padding 1
@@ -72,6 +77,10 @@ class UNet2dEncoder(Encoder):
         for block in self.down:
             x = block(x)
             skips.append(x)
+        if self.context is not None:
+            shared = x.mean(dim=(2, 3)).unflatten(0, (b, v)).mean(dim=1, keepdim=True)  # [B, 1, C]
+            shared = shared.expand(b, v, -1).flatten(0, 1)[:, :, None, None].expand_as(x)
+            x = F.relu(x + self.context(torch.cat([x, shared], dim=1)))
         for block, skip in zip(self.up, reversed(skips[self.out_level : -1])):
             x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
             x = block(torch.cat([x, skip], dim=1))
