@@ -2,11 +2,13 @@
 # whose last layer predicts each voxel's 8 children, so the 64^3 output costs no 64^3 convolutions
 # (and loses nothing measurable: the true masks' hull carved at 32^3 and upsampled scores the
 # same IoU as the one carved at 64^3 on randomly posed shapes, 0.741 against 0.740).
-# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.874
+# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.888
 # after these 40 epochs in bfloat16, averaged over the views' 8 turns, against 0.740 for the visual
-# hull from the true masks (30 epochs in float32: 0.861 and 0.856 in two runs, 0.851 from the
+# hull from the true masks (without the encoder's context 0.882; with each view guessing its own
+# exits too 0.874; 30 epochs of that in float32: 0.861 and 0.856 in two runs, 0.851 from the
 # model alone; 0.837 with 20 epochs and the statistics unprojected).
-# On the same kinds generated with pose none: 0.980 against the hull's 0.930 (30 epochs in float32: 0.976).
+# On the same kinds generated with pose none, with neither context nor opposite exits: 0.980
+# against the hull's 0.930 (30 epochs in float32: 0.976).
 base: recon_lift
 description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
 data:
@@ -25,7 +27,11 @@ model:
     # GFLOP a sample).
     # image: each view's RGB, averaged to the map's 32x32, beside the 8 learned channels, for
     # the fuser's photo-consistency.
-    params: {channels: [16, 32, 64, 128], stride: 2, out_channels: 8, image: true}
+    # context: each view's deepest level (8x8) also reads the mean over the views of their pooled
+    # deepest features, so a view's depths may follow what the others show (the pose of the whole
+    # object): test IoU after the 40 epochs 0.888 against 0.882, val 0.884 against 0.873 (cones
+    # 0.878 against 0.862, prisms level), for a training step 1.04x (bench/train_variants.py).
+    params: {channels: [16, 32, 64, 128], stride: 2, out_channels: 8, image: true, context: true}
   fuser:
     type: lift
     # min first: the per-voxel minimum over views is how a visual hull carves, and it is what
@@ -64,7 +70,8 @@ train:
   # 40 epochs in bfloat16 where the CPU has it natively (AVX512-BF16 or AMX; float32 elsewhere,
   # where emulated bfloat16 is slower): a training step 0.73x float32's on this CPU
   # (bench/train_variants.py), so 40 take about the time 30 did; test IoU 0.874 against 0.861,
-  # in 52 minutes of epochs on two threads (61-84 s, median 75 s, two slowed by other jobs).
+  # in 52 minutes of epochs on two threads (61-84 s, median 75 s, two slowed by other jobs). The
+  # pipeline as it is now: 51 minutes (68-86 s, median 77 s, on two idle threads).
   epochs: 40
   batch_size: 4
   accumulation_steps: 1
