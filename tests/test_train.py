@@ -126,6 +126,14 @@ def test_cli_errors_are_clear(tmp_path, tiny_data, tiny_run, capsys):
     assert "already holds a training run" in err
 
 
+def test_a_stage_refusing_its_parameters_stops_a_run_before_its_dataset_is_made(tmp_path, capsys):
+    data = tmp_path / "not_yet"
+    err = _cli_error(["run", "--pipeline", "recon_lift_cpu", "--data", str(data), "--out", str(tmp_path / "run"),
+                      "--set", "model.fuser.params.intervals=false"], capsys)
+    assert "model.fuser.params.exits: it sets where the intervals' rays leave the object, and intervals is false" in err
+    assert not data.exists() and not (tmp_path / "run").exists()
+
+
 def test_recon_run_does_the_whole_job(tmp_path, tiny_data, capsys):
     sets = [a for s in TINY + ["train.epochs=1"] for a in ("--set", s)]
     assert main(["run", "--pipeline", "enhanced_pix2vox_cpu", "--data", str(tiny_data), "--out", str(tmp_path / "run"),

@@ -9,7 +9,7 @@ from pathlib import Path
 from rich.console import Console
 
 from ..cli import add_pipeline_args
-from ..errors import PipelineError
+from ..errors import PipelineError, ReconError
 
 console = Console(stderr=True, highlight=False, soft_wrap=True)
 
@@ -42,10 +42,30 @@ def _pipeline(args: argparse.Namespace):
     return load_pipeline(pipeline, args.overrides)
 
 
+def _check_stages(spec) -> None:
+    """Each stage built once on the meta device (no memory, no weights), so that one refusing its
+    parameters does so before a dataset is generated for the run, not minutes after."""
+    import torch
+
+    from ..model.builder import build_loss, build_model, build_postproc
+    from .checkpoint import without_pretrained
+
+    build_loss(spec)
+    build_postproc(spec)
+    try:
+        with torch.device("meta"):
+            build_model(without_pretrained(spec))
+    except ReconError:
+        raise
+    except Exception:  # noqa: BLE001 - a stage that needs real tensors to build is built, and checked, for training
+        pass
+
+
 def _dataset(spec, args: argparse.Namespace) -> Path:
     from . import distributed
     from .datasets import dataset_root, ensure_dataset
 
+    _check_stages(spec)
     root = dataset_root(spec, args.data)
     return distributed.main_first(lambda: ensure_dataset(spec, root, progress=not args.quiet),
                                   distributed.setup(spec.train.device))
