@@ -27,7 +27,7 @@ def _training_args(p: argparse.ArgumentParser) -> None:
 
 
 def _pipeline(args: argparse.Namespace):
-    """The pipeline of a fresh run, or None for --resume."""
+    """The pipeline of a fresh run, its stages checked (`_check_stages`), or None for --resume."""
     from ..config.loader import load_pipeline
 
     pipeline = args.pipeline_option or args.pipeline
@@ -39,7 +39,9 @@ def _pipeline(args: argparse.Namespace):
     if not pipeline:
         raise PipelineError("name a pipeline, e.g. `recon run --pipeline enhanced_pix2vox_cpu` "
                             "(see `recon plugins --pipelines`), or --resume RUN")
-    return load_pipeline(pipeline, args.overrides)
+    spec = load_pipeline(pipeline, args.overrides)
+    _check_stages(spec)
+    return spec
 
 
 def _check_stages(spec) -> None:
@@ -65,7 +67,6 @@ def _dataset(spec, args: argparse.Namespace) -> Path:
     from . import distributed
     from .datasets import dataset_root, ensure_dataset
 
-    _check_stages(spec)
     root = dataset_root(spec, args.data)
     return distributed.main_first(lambda: ensure_dataset(spec, root, progress=not args.quiet),
                                   distributed.setup(spec.train.device))
