@@ -158,7 +158,7 @@ def _bench_inference(spec, net, one, many, masks, autocast, repeats, device, com
         return net(x, views, masks=masks[: len(x)])
 
     def run_encoder(x):
-        return net.encoder(x, masks=masks[: len(x)]) if net.encoder.uses_masks else net.encoder(x)
+        return net.encoder.encode(x, views, masks[: len(x)])
 
     def full(x):  # as evaluation and `recon reconstruct` run it, over the declared turns
         batch = {"images": x, "masks": masks[: len(x)], "views": views}
@@ -268,7 +268,7 @@ def _bench_training(spec, model, images, masks, autocast, repeats, device) -> di
     def encoder_step():
         model.zero_grad(set_to_none=True)
         with autocast:
-            feats = model.encoder(images, masks=masks) if model.encoder.uses_masks else model.encoder(images)
+            feats = model.encoder.encode(images, model.views, masks)
         feats.float().mean().backward()
 
     with peak_memory(device) as peak:

@@ -288,7 +288,7 @@ def benchmark(checkpoint: Union[str, Path], views_dir: Optional[Path] = None, re
 
         def encoder():
             with torch.inference_mode():
-                pipe.model.encoder(images)
+                pipe.model.encoder.encode(images, prepared.views)
 
         def model_only():
             pipe.run(images, prepared.views)

@@ -497,3 +497,67 @@ def test_unet2d_context_lets_each_views_maps_read_the_others(context):
         torch.testing.assert_close(encoder(images.flip(1)), before.flip(1))
         # Any number of views: one view's context is itself.
         assert encoder(images[:, :1]).shape == (2, 1, 3, 8, 8)
+
+
+def exchange_encoder(views=VIEW_NAMES, **params):
+    ctx = BuildContext(tuple(views), 16, 16)
+    return build_stage("encoder", {"type": "unet2d", "params": {"channels": [4, 8], "stride": 2, "out_channels": 3,
+                                                                "exchange": True, **params}}, ctx).eval()
+
+
+def test_exchange_gives_each_view_what_the_views_see_along_its_rays():
+    # One lit pixel of the left view's deepest map, at row 2 and column 5: the ray at height
+    # row 2 (Z) and Y = 7 - 5 (left's columns run along -Y), along X (CONVENTIONS.md's table).
+    encoder = exchange_encoder()
+    with torch.no_grad():
+        encoder.exchange["project"].weight.zero_()
+        encoder.exchange["project"].bias.zero_()
+        encoder.exchange["project"].weight[0, 0] = 1.0
+    deepest = torch.zeros(1, 5, 8, 8, 8)
+    deepest[0, VIEW_NAMES.index("left"), 0, 2, 5] = 1.0
+    with torch.no_grad():
+        rays = encoder.along_rays(deepest, VIEW_NAMES).unflatten(0, (1, 5))
+    lit = {name: rays[0, i, 0] > 0 for i, name in enumerate(VIEW_NAMES)}  # channel 0's maximum along each ray
+    expected = {name: torch.zeros(8, 8, dtype=torch.bool) for name in VIEW_NAMES}
+    expected["left"][2, 5] = True  # its own ray
+    expected["right"][2, 2] = True  # the same ray from the other side (right's columns run along +Y)
+    expected["front"][2, :] = expected["back"][2, :] = True  # each of their rows meets it once, at its height
+    expected["top"][5, :] = True  # top's rows run along -Y: row 7 - Y = 5
+    for name in VIEW_NAMES:
+        assert torch.equal(lit[name], expected[name]), name
+    # The mean along the ray: the lit voxel's value over the 8 of a ray.
+    torch.testing.assert_close(rays[0, 0, 4], torch.where(expected["front"], 1 / 8, 0.0))
+
+
+def test_exchange_reads_the_views_names_and_serves_any_of_them():
+    encoder = exchange_encoder()
+    assert encoder.uses_views
+    images = torch.randn(2, 5, 3, 16, 16)
+    with torch.no_grad():
+        both = encoder.encode(images, VIEW_NAMES)
+        # Reordered views give reordered maps: each view's rays follow its name, not its slot.
+        order = [3, 0, 4, 1, 2]
+        torch.testing.assert_close(encoder.encode(images[:, order], [VIEW_NAMES[i] for i in order]), both[:, order])
+        # The left view's maps move with the top view, through the rays they share.
+        changed = images.clone()
+        changed[:, 4] = torch.randn(2, 3, 16, 16)
+        assert not torch.equal(encoder.encode(changed, VIEW_NAMES)[:, 1], both[:, 1])
+        assert encoder.encode(images[:, :2], VIEW_NAMES[:2]).shape == (2, 2, 3, 8, 8)
+    with pytest.raises(ShapeError, match="exchange reads the views' cameras"):
+        encoder(images)
+
+
+def test_exchange_refuses_views_without_a_camera():
+    with pytest.raises(PipelineError, match="exchange: view\\(s\\) r2n2_00 have no camera"):
+        exchange_encoder(views=("front", "r2n2_00"))
+
+
+def test_a_model_passes_its_views_to_an_encoder_that_reads_them():
+    spec = load_pipeline("recon_lift_cpu", ["data.image_size=32", "data.resolution=32", "model.encoder.params.exchange=true",
+                                            "model.fuser.params.resolution=16", "model.decoder.params.resolution=32"])
+    spec.model.encoder.params["channels"] = [4, 8, 8, 8]
+    model = build_model(spec).eval()
+    images = torch.randn(1, 5, 3, 32, 32)
+    with torch.no_grad():
+        expected = model.decoder(model.fuser(model.encoder(images, views=VIEW_NAMES), VIEW_NAMES, images=images).fused)
+        torch.testing.assert_close(model(images).logits, expected)

@@ -52,12 +52,7 @@ class Reconstructor(nn.Module):
                 f"images must be [B, V, 3, H, W] with V = {len(views)} ({', '.join(views)}), "
                 f"got {list(images.shape)}"
             )
-        if self.encoder.uses_masks:
-            if masks is None:
-                raise ShapeError(f"encoder {self.encoder.name!r} reads the views' masks, but none were given")
-            features = self.encoder(images, masks=masks)
-        else:
-            features = self.encoder(images)
+        features = self.encoder.encode(images, views, masks)
         fused = self.fuser(features, views, images=images) if self.fuser.uses_images else self.fuser(features, views)
         return ReconOutput(self.decoder(fused.fused), fused.weights, fused.aux)
 

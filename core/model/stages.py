@@ -9,13 +9,14 @@ errors) and constructs the stage as ``cls(params, ctx)``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar, Iterable, NamedTuple, Optional
+from typing import Any, ClassVar, Iterable, NamedTuple, Optional, Sequence
 
 import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict
 from torch import nn
 
+from ..errors import ShapeError
 from .contracts import Feature, FeatureSpec
 
 
@@ -66,9 +67,23 @@ class Encoder(Stage, nn.Module):
     # An encoder that also reads the views' silhouettes ``[B, V, H, W]`` (a visual hull, say)
     # sets this; the reconstructor then passes ``masks=`` and refuses a batch without them.
     uses_masks: ClassVar[bool] = False
+    # An encoder whose views look at each other through their cameras sets this; it is then
+    # passed ``views=``, the batch's view names.
+    uses_views: ClassVar[bool] = False
 
     def forward(self, images: torch.Tensor, masks: Optional[torch.Tensor] = None) -> torch.Tensor:  # pragma: no cover
         raise NotImplementedError
+
+    def encode(self, images: torch.Tensor, views: Sequence[str], masks: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """``forward`` with what this encoder reads besides the images: every caller's one way in."""
+        kwargs: dict[str, Any] = {}
+        if self.uses_masks:
+            if masks is None:
+                raise ShapeError(f"encoder {self.name!r} reads the views' masks, but none were given")
+            kwargs["masks"] = masks
+        if self.uses_views:
+            kwargs["views"] = tuple(views)
+        return self(images, **kwargs)
 
 
 class FusionOutput(NamedTuple):
