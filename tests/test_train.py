@@ -161,3 +161,44 @@ def test_cpu_bfloat16_auto_follows_what_the_cpu_computes_natively(monkeypatch, n
     assert dev.amp_dtype(load_pipeline("recon_lift_cpu", ["train.amp=false", "train.amp_cpu_bfloat16=auto"]).train, cpu) is None
     with pytest.raises(Exception, match="amp_cpu_bfloat16"):
         load_pipeline("recon_lift_cpu", ["train.amp_cpu_bfloat16=sometimes"])
+
+
+def test_a_weight_average_follows_the_weights_by_its_decay():
+    from recon.core.engine.average import WeightAverage
+
+    model = torch.nn.Sequential(torch.nn.Linear(3, 2), torch.nn.BatchNorm1d(2))
+    average = WeightAverage(model, decay=0.9)
+    before = {k: v.clone() for k, v in average.model.state_dict().items()}
+    with torch.no_grad():
+        model[0].weight.add_(1.0)
+    model.train()(torch.randn(4, 3))  # moves the batch-norm statistics and counts a batch
+    average.update(model)
+    decay = 2 / 11  # the ramp (1 + n) / (10 + n) after n = 1 update, below 0.9
+    now = model.state_dict()
+    for key, value in average.model.state_dict().items():
+        if key.endswith("num_batches_tracked"):
+            assert int(value) == 1
+        else:
+            torch.testing.assert_close(value, decay * before[key] + (1 - decay) * now[key])
+    assert not any(p.requires_grad for p in average.model.parameters())
+    for _ in range(200):
+        average.update(model)
+    torch.testing.assert_close(average.model[0].weight, model[0].weight)
+
+
+def test_a_run_with_a_weight_average_keeps_it_and_resumes_exactly(tmp_path, tiny_data):
+    reference = tmp_path / "reference"
+    start(tiny_spec("train.ema=0.5"), tiny_data, reference, quiet=True).fit()
+    last = read_checkpoint(reference / "checkpoints" / "last.pt")
+    # The checkpoint's model is the average, and the weights that trained are kept beside it.
+    assert last["average_updates"] == 4  # 2 epochs of 2 optimiser steps
+    assert any(not torch.equal(last["model"][k], last["trained_model"][k]) for k in last["model"])
+    trainer = start(tiny_spec("train.ema=0.5"), tiny_data, tmp_path / "run", callbacks=[_interrupt_at("step", 1, 1)])
+    with pytest.raises(Interrupted):
+        trainer.fit()
+    resume(tmp_path / "run", quiet=True).fit()
+    resumed = read_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
+    for key in ("model", "trained_model"):
+        for name, value in last[key].items():
+            assert torch.equal(value, resumed[key][name]), (key, name)
+    assert _metrics(tmp_path / "run") == _metrics(reference)

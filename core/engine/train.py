@@ -32,6 +32,7 @@ from ..evaluation.metrics import binarize, classification_scores, confusion_matr
 from ..evaluation.thresholds import ThresholdSweep, choose_threshold
 from ..model.builder import build_loss, build_model
 from . import distributed
+from .average import WeightAverage
 from .checkpoint import (read_checkpoint, rng_state, save_checkpoint, set_rng_state, stored_pipeline,
                          update_checkpoint, without_pretrained)
 from .datasets import open_split
@@ -138,6 +139,7 @@ class Trainer:
             else:
                 self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda epoch: 1.0)
         self.scaler = grad_scaler(t, self.device)
+        self.average = WeightAverage(self.model, t.ema) if t.ema and self.optimizer is not None else None
         self.train_set = open_split(spec, self.data_root, "train", augment=True)
         self.val_set = open_split(spec, self.data_root, "val")
         fewest = self.dist.world
@@ -161,6 +163,11 @@ class Trainer:
 
     # Checkpoints ------------------------------------------------------------------------
 
+    @property
+    def kept(self) -> torch.nn.Module:
+        """The weights the run validates and keeps: the average where there is one."""
+        return self.average.model if self.average is not None else self.model
+
     def _mark(self) -> Boundary:
         buffers = {k: v.detach().clone() for k, v in self.model.named_buffers()}
         rng = rng_state()
@@ -176,11 +183,14 @@ class Trainer:
             "threshold": self.threshold, "threshold_source": "val-raw",
             "data_root": str(self.data_root),
             "world_size": self.dist.world, **({"rank_rng": b.rank_rng} if b.rank_rng else {}),
+            # The checkpoint's model is the average; the weights that train on are kept beside it.
+            **({"trained_model": self.model.state_dict(), "average_updates": self.average.updates}
+               if self.average is not None else {}),
         }
 
     def _save(self, path: Path) -> None:
         if self.dist.is_main:
-            save_checkpoint(path, spec=self.spec, model=self.model, **self._state(self._boundary))
+            save_checkpoint(path, spec=self.spec, model=self.kept, **self._state(self._boundary))
 
     def _load_state(self, state: dict) -> None:
         if self.optimizer is None or "optimizer" not in state:
@@ -191,7 +201,12 @@ class Trainer:
                 f"{self.run.last} was saved mid-epoch by {saved_world} process(es), and its step counts their "
                 f"global batches; resume it with --nproc {saved_world} (from an epoch boundary any number will do)")
         try:
-            self.model.load_state_dict(state["model"])
+            if self.average is not None:
+                self.model.load_state_dict(state["trained_model"])
+                self.average.model.load_state_dict(state["model"])
+                self.average.updates = state["average_updates"]
+            else:
+                self.model.load_state_dict(state["model"])
             self.optimizer.load_state_dict(state["optimizer"])
             self.scheduler.load_state_dict(state["scheduler"])
             self.scaler.load_state_dict(state["scaler"])
@@ -362,6 +377,8 @@ class Trainer:
         self.scaler.step(self.optimizer)
         self.scaler.update()
         self.optimizer.zero_grad(set_to_none=True)
+        if self.average is not None:
+            self.average.update(self.model)
 
     def _non_finite(self, value: float, terms: dict[str, torch.Tensor]) -> None:
         detail = ", ".join(f"{k}={float(v):.4g}" for k, v in terms.items())
@@ -384,7 +401,7 @@ class Trainer:
         # Each process validates every world-th sample; the sums below are then all-reduced.
         shard = torch.utils.data.Subset(self.val_set, range(self.dist.rank, len(self.val_set), self.dist.world))
         loader = make_loader(shard, e.batch_size, self.spec.data.num_workers)
-        for batch, probs, out in predict(self.model, loader, self.cfg, self.device):
+        for batch, probs, out in predict(self.kept, loader, self.cfg, self.device):
             total, parts = self._loss(out, batch["voxels"])
             loss, batches = loss + float(total), batches + 1
             for name, value in parts.items():
