@@ -529,6 +529,20 @@ def test_exchange_gives_each_view_what_the_views_see_along_its_rays():
     torch.testing.assert_close(rays[0, 0, 4], torch.where(expected["front"], 1 / 8, 0.0))
 
 
+def test_exchange_turns_with_the_views():
+    # Under each turn of the cube that maps the five views onto themselves, the turned views'
+    # rays see what the original's saw: the exchange of the turned maps is the turned exchange.
+    from recon.core.geometry import view_symmetries
+
+    encoder = exchange_encoder()
+    deepest = torch.randn(1, 5, 8, 8, 8)
+    with torch.no_grad():
+        rays = encoder.along_rays(deepest, VIEW_NAMES)
+        for turn in view_symmetries(VIEW_NAMES):
+            turned = encoder.along_rays(turn.views(deepest[0])[None], VIEW_NAMES)
+            torch.testing.assert_close(turned, turn.views(rays))
+
+
 def test_exchange_reads_the_views_names_and_serves_any_of_them():
     encoder = exchange_encoder()
     assert encoder.uses_views
