@@ -71,6 +71,18 @@ def is_dataset_view(name: str) -> bool:
     return DATASET_VIEW.fullmatch(name) is not None
 
 
+def without_camera(views: Iterable[str]) -> list[str]:
+    """The views that the table above has no camera for (a dataset's own, say)."""
+    return [v for v in views if v not in VIEWS]
+
+
+def no_camera_message(views: Sequence[str]) -> str:
+    """What a stage that lifts along the table's cameras says of ``views`` (:func:`without_camera`)."""
+    return (f"view(s) {', '.join(views)} have no camera in the geometry's table (it knows {', '.join(VIEW_NAMES)}); "
+            "lifting needs known cameras, and a dataset's perspective cameras (R2N2's) are not supported yet: "
+            "use a pooled encoder with view_attention for such views")
+
+
 def check_views(names: Iterable[str]) -> tuple[str, ...]:
     """Validate view names: known (or a dataset's own), at least one, no duplicates. Returns them as a tuple."""
     names = tuple(names)
@@ -181,7 +193,7 @@ def view_symmetries(views: tuple[str, ...]) -> tuple[Symmetry, ...]:
     grid, in the views' own camera frames, so this holds for any table of orthographic cameras.
     """
     views = check_views(views)
-    unknown = [v for v in views if v not in VIEWS]
+    unknown = without_camera(views)
     if unknown:
         raise ViewError(f"view {unknown[0]!r} has no camera in the geometry's table, so no turn of the cube is known "
                         f"to map it onto a view; the table knows {', '.join(VIEW_NAMES)}")

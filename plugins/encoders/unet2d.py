@@ -14,7 +14,7 @@ from pydantic import Field, model_validator
 from torch import nn
 
 from recon.core import BuildContext, Encoder, FeatureSpec, Params, PipelineError, ShapeError, hookimpl
-from recon.core.geometry import VIEW_NAMES, grid_to_camera, lift
+from recon.core.geometry import grid_to_camera, lift, no_camera_message, without_camera
 
 
 class UNet2dParams(Params):
@@ -75,10 +75,9 @@ class UNet2dEncoder(Encoder):
         # top view's of its column, and what they see there together is a voxel's, not an image's.
         self.exchange = None
         if params.exchange:
-            unknown = [v for v in ctx.views if v not in VIEW_NAMES]
+            unknown = without_camera(ctx.views)
             if unknown:
-                raise PipelineError(f"encoder 'unet2d' at model.encoder.params.exchange: view(s) {', '.join(unknown)} "
-                                    f"have no camera in the geometry's table (it knows {', '.join(VIEW_NAMES)})")
+                raise PipelineError(f"encoder 'unet2d' at model.encoder.params.exchange: {no_camera_message(unknown)}")
             width = ch[-1] // 2
             self.exchange = nn.ModuleDict({"project": nn.Conv2d(ch[-1], width, 1),
                                            "merge": nn.Conv2d(ch[-1] + 2 * width, ch[-1], 1)})

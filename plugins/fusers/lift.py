@@ -27,8 +27,8 @@ from pydantic import Field
 from torch import nn
 
 from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, PipelineError, ShapeError, hookimpl
-from recon.core.geometry import (VIEW_NAMES, as_seen_from, hull_intervals, interval_volume, lift, opposite_view,
-                                 ray_intervals, resample_maps)
+from recon.core.geometry import (as_seen_from, hull_intervals, interval_volume, lift, no_camera_message, opposite_view,
+                                 ray_intervals, resample_maps, without_camera)
 from recon.core.model.functional import fold_children
 
 Statistic = Literal["mean", "max", "min", "attention", "pairs", "views"]
@@ -69,16 +69,6 @@ class LiftParams(Params):
     sharpness: float = Field(4.0, gt=0, description="slope of the soft interval's edges, per voxel")
 
 
-def _without_camera(views) -> list[str]:
-    return [v for v in views if v not in VIEW_NAMES]
-
-
-def _no_camera_message(views: list[str]) -> str:
-    return (f"view(s) {', '.join(views)} have no camera in the geometry's table (it knows {', '.join(VIEW_NAMES)}); "
-            "lifting needs known cameras, and a dataset's perspective cameras (R2N2's) are not supported yet: "
-            "use a pooled encoder with view_attention for such views")
-
-
 class LiftFuser(Fuser):
     name = "lift"
     summary = "extrudes each view's map along its camera axis, fuses per voxel over any views (optionally carving each ray's interval)"
@@ -89,9 +79,9 @@ class LiftFuser(Fuser):
 
     def __init__(self, params: LiftParams, ctx: BuildContext):
         super().__init__()
-        unknown = _without_camera(ctx.views)
+        unknown = without_camera(ctx.views)
         if unknown:
-            raise PipelineError(f"fuser 'lift' at model.fuser: {_no_camera_message(unknown)}")
+            raise PipelineError(f"fuser 'lift' at model.fuser: {no_camera_message(unknown)}")
         self.resolution = params.resolution or ctx.resolution
         self.views = tuple(ctx.views)
         self.fusion = tuple(params.fusion)
@@ -153,9 +143,9 @@ class LiftFuser(Fuser):
     def lifted(self, features: torch.Tensor, views: tuple[str, ...]) -> list[torch.Tensor]:
         """Per-view maps ``[B, V, C, h, w]`` to each view's volume ``[B, C, R', R', R']``, a strided
         view of its map (no ``R'^3`` copy)."""
-        unknown = _without_camera(views)
+        unknown = without_camera(views)
         if unknown:
-            raise ShapeError(f"fuser 'lift': {_no_camera_message(unknown)}")
+            raise ShapeError(f"fuser 'lift': {no_camera_message(unknown)}")
         return [lift(features[:, i], name, self.resolution, self.sampling) for i, name in enumerate(views)]
 
     def lift(self, features: torch.Tensor, views: tuple[str, ...]) -> torch.Tensor:
