@@ -106,6 +106,21 @@ def test_background_swap_keeps_the_object(root):
     assert not torch.equal(out[~inside], raw[~inside])
 
 
+def test_colour_jitter_per_sample_treats_every_view_alike():
+    from recon.core.data.augment import Augmenter
+
+    # Five copies of one random image: a per-sample jitter keeps them copies, a per-view one does not.
+    image = torch.randint(0, 256, (1, 3, 12, 12), generator=torch.Generator().manual_seed(0), dtype=torch.uint8)
+    images, masks = image.expand(5, -1, -1, -1).contiguous(), torch.zeros(5, 12, 12, dtype=torch.bool)
+    for per, alike in (("sample", True), ("view", False)):
+        spec = AugmentSpec.model_validate({"color_jitter": {"p": 1.0, "hue": 0.5, "per": per}})
+        out, _ = Augmenter(spec)(images, masks, torch.Generator().manual_seed(3))
+        assert not torch.equal(out[0], image[0])
+        assert all(torch.equal(out[v], out[0]) for v in range(1, 5)) == alike, per
+    with pytest.raises(ValueError, match="per"):
+        AugmentSpec.model_validate({"color_jitter": {"per": "pixel"}})
+
+
 def test_symmetries_turn_views_voxels_and_points_together(root):
     from recon.core.geometry import project_mask, resize_mask, view_symmetries
 

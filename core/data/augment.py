@@ -1,7 +1,8 @@
 """Training-time augmentation of the samples, as configured by :class:`AugmentSpec`.
 
 A whole sample may be turned by a symmetry of its views (:meth:`Augmenter.turn`); then each view
-is augmented on its own, its mask moving with it through the geometric transforms.
+is augmented on its own, its mask moving with it through the geometric transforms (but colour
+jitter ``per: sample`` draws its factors once for all the views).
 All randomness comes from one ``torch.Generator`` (the global one when None, which a DataLoader
 seeds per worker from ``torch.manual_seed``), so a run is repeatable.
 """
@@ -28,6 +29,13 @@ def _happens(g: torch.Generator | None, p: float) -> bool:
     return p > 0 and float(torch.rand((), generator=g)) < p
 
 
+def _jitter(image: torch.Tensor, brightness: float, contrast: float, saturation: float, hue: float) -> torch.Tensor:
+    image = F.adjust_brightness(image, brightness)
+    image = F.adjust_contrast(image, contrast)
+    image = F.adjust_saturation(image, saturation)
+    return F.adjust_hue(image, hue)
+
+
 class Augmenter:
     def __init__(self, spec: AugmentSpec):
         self.spec = spec
@@ -46,10 +54,14 @@ class Augmenter:
     def __call__(self, images: torch.Tensor, masks: torch.Tensor,
                  generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """``images`` uint8 ``[V, 3, H, W]``, ``masks`` bool ``[V, H, W]``; returns both augmented."""
-        pairs = [self._view(images[v], masks[v], generator) for v in range(images.shape[0])]
+        shared = None
+        if self.spec.color_jitter.per == "sample" and _happens(generator, self.spec.color_jitter.p):
+            shared = self._jitter_factors(generator)
+        pairs = [self._view(images[v], masks[v], generator, shared) for v in range(images.shape[0])]
         return torch.stack([p[0] for p in pairs]), torch.stack([p[1] for p in pairs])
 
-    def _view(self, image: torch.Tensor, mask: torch.Tensor, g) -> tuple[torch.Tensor, torch.Tensor]:
+    def _view(self, image: torch.Tensor, mask: torch.Tensor, g,
+              jitter: tuple[float, float, float, float] | None) -> tuple[torch.Tensor, torch.Tensor]:
         s = self.spec
         m = mask[None].to(torch.uint8)
         if _happens(g, s.background_swap.p):
@@ -61,8 +73,10 @@ class Augmenter:
             new = background(kind, max(h, w), rng)[:h, :w]
             new = torch.from_numpy(np.clip(np.rint(new * 255), 0, 255).astype(np.uint8)).permute(2, 0, 1)
             image = torch.where(m.bool(), image, new)
-        if _happens(g, s.color_jitter.p):
-            image = self._jitter(image, g)
+        if s.color_jitter.per == "view" and _happens(g, s.color_jitter.p):
+            jitter = self._jitter_factors(g)
+        if jitter is not None:
+            image = _jitter(image, *jitter)
         if _happens(g, s.rotation.p):
             angle = _uniform(g, -s.rotation.degrees, s.rotation.degrees)
             image, m = F.rotate(image, angle), F.rotate(m, angle)
@@ -79,12 +93,13 @@ class Augmenter:
             image = self._erase(image, g)
         return image, m[0].bool()
 
-    def _jitter(self, image: torch.Tensor, g) -> torch.Tensor:
+    def _jitter_factors(self, g) -> tuple[float, float, float, float]:
+        """Brightness, contrast and saturation factors and a hue shift, drawn in that order."""
         c = self.spec.color_jitter
-        image = F.adjust_brightness(image, _uniform(g, max(0.0, 1 - c.brightness), 1 + c.brightness))
-        image = F.adjust_contrast(image, _uniform(g, max(0.0, 1 - c.contrast), 1 + c.contrast))
-        image = F.adjust_saturation(image, _uniform(g, max(0.0, 1 - c.saturation), 1 + c.saturation))
-        return F.adjust_hue(image, _uniform(g, -c.hue, c.hue))
+        return (_uniform(g, max(0.0, 1 - c.brightness), 1 + c.brightness),
+                _uniform(g, max(0.0, 1 - c.contrast), 1 + c.contrast),
+                _uniform(g, max(0.0, 1 - c.saturation), 1 + c.saturation),
+                _uniform(g, -c.hue, c.hue))
 
     def _crop(self, image: torch.Tensor, m: torch.Tensor, g) -> tuple[torch.Tensor, torch.Tensor]:
         c = self.spec.resized_crop

@@ -52,6 +52,10 @@ class ColorJitterAug(Strict):
     contrast: float = Field(0.2, ge=0)
     saturation: float = Field(0.2, ge=0)
     hue: float = Field(0.02, ge=0, le=0.5)
+    per: Literal["view", "sample"] = Field(
+        "view", description="view: each view jittered on its own; sample: one draw of the four factors for all "
+        "the views of a sample, so a surface keeps one colour in every view that sees it (what "
+        "photo-consistency reads)")
 
 
 class ResizedCropAug(Strict):
@@ -89,7 +93,8 @@ class BackgroundSwapAug(Strict):
 class AugmentSpec(Strict):
     """Training-time augmentation. ``symmetries`` turns a whole sample (its views, voxels and
     points together, exactly: see :func:`recon.core.geometry.view_symmetries`); the others apply
-    to each view independently (with its mask).
+    to each view independently (with its mask), but ``color_jitter.per: sample`` jitters all the
+    views of a sample alike.
 
     Every probability defaults to 0: nothing changes unless the pipeline asks. Geometric
     transforms of single views (rotation, affine, crop) move the silhouette off the camera
