@@ -205,6 +205,21 @@ def test_the_shuffle_heads_kernel_sets_which_voxels_children_it_reads(kernel):
     assert read.sum() == kernel**3 and read[4, 4, 4] and read[3:6, 3:6, 3:6].sum() == kernel**3
 
 
+@pytest.mark.parametrize("depth", [1, 2])
+def test_unet3d_depth_sets_how_far_each_voxel_reads(depth):
+    # One level, a 1x1x1 head: each output voxel reads the input within depth voxels of its own.
+    ctx = BuildContext(VIEW_NAMES, 32, 16, FeatureSpec("volume", 2, (16,)))
+    dec = build_stage("decoder", {"type": "unet3d", "params": {"channels": [2], "depth": depth}}, ctx).eval()
+    with torch.no_grad():  # positive weights and inputs: no ReLU closes a path
+        for p in dec.parameters():
+            p.abs_()
+    fused = torch.rand(1, 2, 16, 16, 16, requires_grad=True)
+    dec(fused)[0, 8, 8, 8].backward()
+    read = fused.grad.abs().sum(dim=(0, 1)) > 0
+    side = 2 * depth + 1
+    assert read.sum() == side**3 and read[8 - depth:9 + depth, 8 - depth:9 + depth, 8 - depth:9 + depth].all()
+
+
 @pytest.mark.parametrize("side, params, match", [
     (12, {}, "divided by a power of two"),
     (16, {"channels": [4] * 6}, "divisible by 32"),

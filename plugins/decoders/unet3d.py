@@ -26,13 +26,17 @@ class UNet3dParams(Params):
     head_channels: int = Field(8, ge=1, description="channels of each trilinear doubling")
     head_kernel: Literal[1, 3] = Field(1, description="shuffle: the side of the kernel that reads each voxel's children "
                                        "(3: from its neighbours' features too)")
+    depth: int = Field(1, ge=1, le=4, description="3x3x3 convolutions per level, on the way down and up")
     batch_norm: bool = True
 
 
-def _block(cin: int, cout: int, batch_norm: bool, stride: int = 1) -> nn.Sequential:
-    layers: list[nn.Module] = [Conv3d(cin, cout, 3, stride=stride, padding=1, bias=not batch_norm)]
-    layers += [nn.BatchNorm3d(cout)] if batch_norm else []
-    return nn.Sequential(*layers, nn.ReLU(inplace=True))
+def _block(cin: int, cout: int, batch_norm: bool, stride: int = 1, depth: int = 1) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(depth):
+        layers.append(Conv3d(cin if i == 0 else cout, cout, 3, stride=stride if i == 0 else 1, padding=1, bias=not batch_norm))
+        layers += [nn.BatchNorm3d(cout)] if batch_norm else []
+        layers.append(nn.ReLU(inplace=True))
+    return nn.Sequential(*layers)
 
 
 class UNet3dDecoder(Decoder):
@@ -46,7 +50,7 @@ class UNet3dDecoder(Decoder):
         super().__init__()
         self.resolution = params.resolution or ctx.resolution
         d = ctx.input.size[0]
-        ch, bn = params.channels, params.batch_norm
+        ch, bn, depth = params.channels, params.batch_norm, params.depth
         factor = self.resolution // d
         if factor * d != self.resolution or factor & (factor - 1):
             raise PipelineError(
@@ -59,9 +63,11 @@ class UNet3dDecoder(Decoder):
                                 f"with upsample {params.upsample!r} it would do nothing")
         self.factor, self.upsample = factor, params.upsample
         self.down = nn.ModuleList(
-            [_block(ctx.input.channels, ch[0], bn)] + [_block(cin, cout, bn, stride=2) for cin, cout in zip(ch[:-1], ch[1:])]
+            [_block(ctx.input.channels, ch[0], bn, depth=depth)]
+            + [_block(cin, cout, bn, stride=2, depth=depth) for cin, cout in zip(ch[:-1], ch[1:])]
         )
-        self.up = nn.ModuleList(_block(ch[level + 1] + ch[level], ch[level], bn) for level in reversed(range(len(ch) - 1)))
+        self.up = nn.ModuleList(_block(ch[level + 1] + ch[level], ch[level], bn, depth=depth)
+                                for level in reversed(range(len(ch) - 1)))
         if params.upsample == "shuffle":
             k = params.head_kernel
             self.head = Conv3d(ch[0], factor**3, k, padding=k // 2)
