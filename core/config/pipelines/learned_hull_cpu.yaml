@@ -13,6 +13,9 @@ model:
     type: lift
     params: {resolution: 32, fusion: [min, max, mean], pair_channels: null, channels: null, sampling: nearest,
              intervals: false, exits: predicted}
+  decoder:
+    # The 3D U-Net it was measured with: one convolution a level (recon_lift_cpu now has two).
+    params: {depth: 1}
 # Training is recon_lift_cpu's batch 4, for the 12 epochs and without the turned samples it was
 # measured with: test IoU 0.798 on
 # the 1000-sample posed split averaged over the views' 8 turns (recon_lift_cpu's eval.symmetries),
@@ -22,3 +25,6 @@ train:
 data:
   augment:
     symmetries: {p: 0.0}
+    # It reads masks, not colours: recon_lift_cpu's new backgrounds and colours would cost time for nothing.
+    background_swap: {p: 0.0}
+    color_jitter: {p: 0.0}

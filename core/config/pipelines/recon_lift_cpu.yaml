@@ -2,13 +2,15 @@
 # whose last layer predicts each voxel's 8 children, so the 64^3 output costs no 64^3 convolutions
 # (and loses nothing measurable: the true masks' hull carved at 32^3 and upsampled scores the
 # same IoU as the one carved at 64^3 on randomly posed shapes, 0.741 against 0.740).
-# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.888
+# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.895
 # after these 40 epochs in bfloat16, averaged over the views' 8 turns, against 0.740 for the visual
-# hull from the true masks (without the encoder's context 0.882; with each view guessing its own
-# exits too 0.874; 30 epochs of that in float32: 0.861 and 0.856 in two runs, 0.851 from the
-# model alone; 0.837 with 20 epochs and the statistics unprojected).
-# On the same kinds generated with pose none: 0.981 against the hull's 0.930 (with neither context
-# nor opposite exits 0.980; 30 epochs of that in float32: 0.976).
+# hull from the true masks (with one convolution a level in the 3D U-Net 0.892; without the new
+# backgrounds and colours either 0.888; without the encoder's context 0.882; with each view
+# guessing its own exits too 0.874; 30 epochs of that in float32: 0.861 and 0.856 in two runs,
+# 0.851 from the model alone; 0.837 with 20 epochs and the statistics unprojected).
+# On the same kinds generated with pose none, before the new backgrounds, colours and the 3D
+# U-Net's second convolutions: 0.981 against the hull's 0.930 (with neither context nor opposite
+# exits 0.980; 30 epochs of that in float32: 0.976).
 base: recon_lift
 description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
 data:
@@ -18,6 +20,13 @@ data:
     # cube that map the five views onto themselves: with photo-consistency, test IoU after 20
     # epochs 0.831 against 0.809 without either (at 12 epochs the turns alone bought nothing).
     symmetries: {p: 1.0}
+    # Half the training views get a new background of the generator's kinds (the masks are
+    # exact, so the object's pixels stay as rendered), and 8 samples in 10 their colours jittered
+    # alike in every view (hue turned by up to half the circle, as the generator draws its hues
+    # uniformly), so photo-consistency still holds: test IoU after the 40 epochs 0.892 against
+    # 0.888, val loss 0.148 against 0.153 for a training loss 0.133 against 0.120 (less overfitted).
+    background_swap: {p: 0.5}
+    color_jitter: {p: 0.8, per: sample, hue: 0.5, brightness: 0.1, contrast: 0.1, saturation: 0.1}
 model:
   encoder:
     type: unet2d
@@ -59,7 +68,11 @@ model:
     # Doubling levels 1-3 ([8, 32, 64, 128]) bought nothing: test IoU 0.731 against 0.724.
     # head_kernel 3 and a 16-channel first level ([16, 16, 32, 64]) each bought 0.006-0.010 at 12
     # epochs, but the two together 0.864 against 0.861 at these 30 (one run each): not taken.
-    params: {resolution: 64, channels: [8, 16, 32, 64], upsample: shuffle}
+    # depth 2: two 3x3x3 convolutions a level, down and up, not one: with the new backgrounds and
+    # colours, test IoU after the 40 epochs 0.895 against 0.892 (val 0.890 against 0.886, ahead in
+    # each of the last 14 epochs by 0.003-0.011), for a training step 1.10-1.16x
+    # (bench/train_variants.py).
+    params: {resolution: 64, channels: [8, 16, 32, 64], upsample: shuffle, depth: 2}
 train:
   # Measured: recon bench counts 12.1 training samples/s on two idle threads (66 s of steps for
   # 800 samples); runs took 127-170 s an epoch on one thread beside another training, and 71-86 s
@@ -71,7 +84,9 @@ train:
   # where emulated bfloat16 is slower): a training step 0.73x float32's on this CPU
   # (bench/train_variants.py), so 40 take about the time 30 did; test IoU 0.874 against 0.861,
   # in 52 minutes of epochs on two threads (61-84 s, median 75 s, two slowed by other jobs). The
-  # pipeline as it is now: 51 minutes (68-86 s, median 77 s, on two idle threads).
+  # pipeline before the 3D U-Net's second convolutions: 51 minutes (68-86 s, median 77 s, on two
+  # idle threads) in one run, 41.5 (59-84 s, median 62 s) in another; as it is now, 45.5 minutes
+  # (66-71 s, median 68 s).
   epochs: 40
   batch_size: 4
   accumulation_steps: 1
