@@ -20,7 +20,7 @@ from recon.core.engine.loop import EpochOrder
 # 16^3 grids, two accumulation windows of two batches.
 TINY_LIFT = [
     "data.samples=32", "data.resolution=16", "data.image_size=32", "data.points=64", "data.num_workers=0",
-    "data.augment.symmetries.p=0", "data.augment.background_swap.p=0", "data.augment.color_jitter.p=0",
+    "data.augment={}",
     "data.split={train: 0.5, val: 0.25, test: 0.25}",
     "model.encoder.params={channels: [4, 8], stride: 2, out_channels: 4, batch_norm: false}",
     "model.fuser.params={resolution: 8, fusion: [mean, max], channels: null}",
