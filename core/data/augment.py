@@ -17,7 +17,7 @@ from torchvision.transforms.v2 import InterpolationMode
 from torchvision.transforms.v2 import functional as F
 
 from ..geometry import view_symmetries
-from .render import background
+from .render import background, to_uint8
 from .spec import AugmentSpec
 
 
@@ -71,7 +71,7 @@ class Augmenter:
             rng = np.random.default_rng(int(torch.randint(2**62, (), generator=g)))
             h, w = image.shape[-2:]
             new = background(kind, max(h, w), rng)[:h, :w]
-            new = torch.from_numpy(np.clip(np.rint(new * 255), 0, 255).astype(np.uint8)).permute(2, 0, 1)
+            new = torch.from_numpy(to_uint8(new)).permute(2, 0, 1)
             image = torch.where(m.bool(), image, new)
         if s.color_jitter.per == "view" and _happens(g, s.color_jitter.p):
             jitter = self._jitter_factors(g)
