@@ -25,6 +25,7 @@ data:
     # alike in every view (hue turned by up to half the circle, as the generator draws its hues
     # uniformly), so photo-consistency still holds: test IoU after the 40 epochs 0.892 against
     # 0.888, val loss 0.148 against 0.153 for a training loss 0.133 against 0.120 (less overfitted).
+    # Every view with a new background (p 1) was level with half of them: 0.894 against 0.895.
     background_swap: {p: 0.5}
     color_jitter: {p: 0.8, per: sample, hue: 0.5, brightness: 0.1, contrast: 0.1, saturation: 0.1}
 model:
