@@ -8,9 +8,9 @@
 # backgrounds and colours either 0.888; without the encoder's context 0.882; with each view
 # guessing its own exits too 0.874; 30 epochs of that in float32: 0.861 and 0.856 in two runs,
 # 0.851 from the model alone; 0.837 with 20 epochs and the statistics unprojected).
-# On the same kinds generated with pose none, before the new backgrounds, colours and the 3D
-# U-Net's second convolutions: 0.981 against the hull's 0.930 (with neither context nor opposite
-# exits 0.980; 30 epochs of that in float32: 0.976).
+# On the same kinds generated with pose none: 0.982 against the hull's 0.930 (before the new
+# backgrounds, colours and the 3D U-Net's second convolutions 0.981; with neither context nor
+# opposite exits either 0.980; 30 epochs of that in float32: 0.976).
 base: recon_lift
 description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
 data:
