@@ -73,7 +73,7 @@ model:
     # colours, test IoU after the 40 epochs 0.895 against 0.892 (val 0.890 against 0.886, ahead in
     # each of the last 14 epochs by 0.003-0.011), for a training step 1.10-1.16x
     # (bench/train_variants.py). Three a level fitted worse, not better: val IoU behind in 8 of
-    # the last 10 of 32 epochs by 0.004-0.008, the training loss higher too; not kept.
+    # the last 10 of 32 epochs by 0.0035-0.0078, the training loss higher too; not kept.
     params: {resolution: 64, channels: [8, 16, 32, 64], upsample: shuffle, depth: 2}
 train:
   # Measured: recon bench counts 12.1 training samples/s on two idle threads (66 s of steps for
