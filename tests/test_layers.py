@@ -1,5 +1,7 @@
 """The shared layers: the same results as PyTorch's, by faster kernels."""
 
+import copy
+
 import pytest
 import torch
 import torch.nn.functional as F
@@ -96,3 +98,30 @@ def test_shuffle_needs_a_doubling():
     ctx = BuildContext(views=("front",), image_size=32, resolution=8, input=FeatureSpec("vector", 16))
     with pytest.raises(PipelineError, match="upsample 'shuffle' needs a resolution above base 8"):
         build_stage("decoder", {"type": "conv3d", "params": {"upsample": "shuffle"}}, ctx)
+
+
+def test_fast_layout_trains_batch_norm_on_a_contiguous_copy_to_the_same_results():
+    # fast_layout's convolutions give channels-last outputs; its batch norms normalise contiguous
+    # copies (PyTorch's CPU backward is far slower on channels-last) and hand channels-last on.
+    from recon.core.engine.device import fast_layout
+
+    torch.manual_seed(0)
+    plain = nn.Sequential(nn.Conv3d(2, 4, 3, padding=1), nn.BatchNorm3d(4), nn.ReLU(), nn.Conv3d(4, 1, 1))
+    laid_out = fast_layout(fast_layout(copy.deepcopy(plain), torch.device("cpu")), torch.device("cpu"))
+    assert len(laid_out[1]._forward_pre_hooks) == len(laid_out[1]._forward_hooks) == 1  # laid out once
+    seen = []
+    laid_out[1].register_forward_hook(lambda m, args, out: seen.append((args[0], out)))
+    x = torch.randn(3, 2, 5, 6, 7)
+    for train in (True, False):
+        plain.train(train), laid_out.train(train)
+        got, expected = laid_out(x), plain(x)
+        torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+        normalised, out = seen.pop()
+        assert normalised.is_contiguous() == train  # eval mode: no copy
+        assert out.is_contiguous(memory_format=torch.channels_last_3d) and not out.is_contiguous()
+        if train:
+            g = torch.randn_like(expected)
+            for a, b in zip(torch.autograd.grad((got * g).sum(), list(laid_out.parameters())),
+                            torch.autograd.grad((expected * g).sum(), list(plain.parameters()))):
+                torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(laid_out[1].running_var, plain[1].running_var)

@@ -82,17 +82,43 @@ def free_cached_memory(device: torch.device) -> None:
 
 
 def fast_layout(model: torch.nn.Module, device: torch.device) -> torch.nn.Module:
-    """Conv3d weights in channels-last order on the CPU.
+    """Conv3d weights in channels-last order on the CPU, and batch norm trained on contiguous copies.
 
     oneDNN then runs the backward pass too; in the default layout PyTorch falls back to a slow
     kernel for few-channel 32^3 and 64^3 layers (measured: 8.5 s against 0.18 s for one
     8->4-channel 32^3 layer, batch 16), which made the decoder cost more than the ResNet.
+    The convolutions' outputs are then channels-last, and BatchNorm3d's CPU forward and backward
+    on those took 10.3 against 2.5 ms on contiguous ones for [4, 8, 32, 32, 32] in float32, and
+    11.9 against 1.2 in bfloat16 (two threads, one-off timing): so each one in training
+    normalises a contiguous copy and hands its output on channels-last again, for the next
+    convolution (recon_lift_cpu's training step: 0.93x).
     """
     if device.type == "cpu":
         for module in model.modules():
             if isinstance(module, torch.nn.Conv3d):
                 module.to(memory_format=torch.channels_last_3d)
+            elif isinstance(module, torch.nn.BatchNorm3d) and not hasattr(module, _CHANNELS_LAST_INPUT):
+                module.register_forward_pre_hook(_normalise_contiguous)
+                module.register_forward_hook(_hand_on_channels_last)
+                setattr(module, _CHANNELS_LAST_INPUT, False)
     return model
+
+
+_CHANNELS_LAST_INPUT = "_recon_channels_last_input"  # set by the pre-hook for the hook after forward
+
+
+def _is_channels_last_3d(x: torch.Tensor) -> bool:
+    return x.dim() == 5 and x.is_contiguous(memory_format=torch.channels_last_3d) and not x.is_contiguous()
+
+
+def _normalise_contiguous(module: torch.nn.Module, args: tuple):
+    last = module.training and _is_channels_last_3d(args[0])
+    setattr(module, _CHANNELS_LAST_INPUT, last)
+    return (args[0].contiguous(), *args[1:]) if last else None
+
+
+def _hand_on_channels_last(module: torch.nn.Module, args: tuple, out: torch.Tensor):
+    return out.contiguous(memory_format=torch.channels_last_3d) if getattr(module, _CHANNELS_LAST_INPUT) else None
 
 
 def make_optimizer(params, name: str, lr: float, weight_decay: float) -> torch.optim.Optimizer:
