@@ -125,3 +125,21 @@ def test_fast_layout_trains_batch_norm_on_a_contiguous_copy_to_the_same_results(
                             torch.autograd.grad((expected * g).sum(), list(plain.parameters()))):
                 torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
     torch.testing.assert_close(laid_out[1].running_var, plain[1].running_var)
+
+
+@pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last_3d])
+def test_upsampled_is_interpolate_with_its_gradient_handed_back_in_the_inputs_layout(layout):
+    from recon.core.model.functional import upsampled
+
+    leaf = torch.randn(2, 3, 4, 5, 6).to(memory_format=layout).requires_grad_()
+    x = leaf * 1  # not a leaf, so its hook sees the gradient as upsampling's backward hands it on
+    skip = torch.randn(2, 2, 8, 10, 12).to(memory_format=layout)
+    got = upsampled(x)
+    expected = F.interpolate(leaf, scale_factor=2, mode="trilinear")
+    torch.testing.assert_close(got, expected)
+    reaching = []
+    got.grad_fn.next_functions[0][0].register_prehook(lambda grads: reaching.append(grads[0]))
+    g = torch.randn(2, 5, 8, 10, 12).to(memory_format=layout)
+    (torch.cat([got, skip], dim=1) * g).sum().backward()
+    assert reaching[0].is_contiguous(memory_format=layout)  # not the concatenation's channel slice
+    torch.testing.assert_close(leaf.grad, torch.autograd.grad((torch.cat([expected, skip], 1) * g).sum(), leaf)[0])

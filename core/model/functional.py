@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 
 
 def soft_overlap(logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -29,3 +30,28 @@ def unfold_children(x: torch.Tensor, f: int) -> torch.Tensor:
     b, _, d = x.shape[:3]
     x = x.view(b, f, f, f, d, d, d).permute(0, 4, 1, 5, 2, 6, 3)
     return x.reshape(b, f * d, f * d, f * d)
+
+
+def upsampled(x: torch.Tensor, scale_factor: int = 2, mode: str = "trilinear") -> torch.Tensor:
+    """``F.interpolate(x, scale_factor, mode)``, whose backward reads its gradient in ``x``'s layout.
+
+    Concatenated to a skip, the result's gradient is a channel slice of the concatenation's, and
+    PyTorch's CPU trilinear backward on a slice of a channels-last gradient (fast_layout's) is slow:
+    upsampling [4, 16, 16^3] and concatenating it to [4, 8, 32^3], forward and backward, took 14.8
+    against 6.9 ms with the gradient made contiguous first (bfloat16, two threads, one-off timing).
+    """
+    return _GradientInLayout.apply(F.interpolate(x, scale_factor=scale_factor, mode=mode))
+
+
+class _GradientInLayout(torch.autograd.Function):
+    """The identity, whose backward hands on its gradient as a contiguous tensor of the input's layout."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        last = x.dim() == 5 and x.is_contiguous(memory_format=torch.channels_last_3d) and not x.is_contiguous()
+        ctx.layout = torch.channels_last_3d if last else torch.contiguous_format
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        return grad.contiguous(memory_format=ctx.layout)

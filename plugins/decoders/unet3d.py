@@ -10,12 +10,11 @@ from __future__ import annotations
 from typing import Literal, Optional
 
 import torch
-import torch.nn.functional as F
 from pydantic import Field
 from torch import nn
 
 from recon.core import BuildContext, Conv3d, Decoder, Params, PipelineError, hookimpl
-from recon.core.model.functional import unfold_children
+from recon.core.model.functional import unfold_children, upsampled
 
 
 class UNet3dParams(Params):
@@ -85,7 +84,7 @@ class UNet3dDecoder(Decoder):
             x = block(x)
             skips.append(x)
         for block, skip in zip(self.up, reversed(skips[:-1])):
-            x = block(torch.cat([F.interpolate(x, scale_factor=2, mode="trilinear"), skip], dim=1))
+            x = block(torch.cat([upsampled(x), skip], dim=1))
         x = self.head(x)
         return unfold_children(x, self.factor) if self.upsample == "shuffle" else x.squeeze(1)
 
