@@ -10,6 +10,7 @@ import torch
 
 from ..config.schema import TrainSpec
 from ..errors import PipelineError
+from ..model.functional import is_channels_last_3d
 
 ALLOC_CONF = "PYTORCH_CUDA_ALLOC_CONF"
 
@@ -107,12 +108,8 @@ def fast_layout(model: torch.nn.Module, device: torch.device) -> torch.nn.Module
 _CHANNELS_LAST_INPUT = "_recon_channels_last_input"  # set by the pre-hook for the hook after forward
 
 
-def _is_channels_last_3d(x: torch.Tensor) -> bool:
-    return x.dim() == 5 and x.is_contiguous(memory_format=torch.channels_last_3d) and not x.is_contiguous()
-
-
 def _normalise_contiguous(module: torch.nn.Module, args: tuple):
-    last = module.training and _is_channels_last_3d(args[0])
+    last = module.training and is_channels_last_3d(args[0])
     setattr(module, _CHANNELS_LAST_INPUT, last)
     return (args[0].contiguous(), *args[1:]) if last else None
 

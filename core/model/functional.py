@@ -32,15 +32,20 @@ def unfold_children(x: torch.Tensor, f: int) -> torch.Tensor:
     return x.reshape(b, f * d, f * d, f * d)
 
 
-def upsampled(x: torch.Tensor, scale_factor: int = 2, mode: str = "trilinear") -> torch.Tensor:
-    """``F.interpolate(x, scale_factor, mode)``, whose backward reads its gradient in ``x``'s layout.
+def is_channels_last_3d(x: torch.Tensor) -> bool:
+    """Laid out channels-last (fast_layout's convolutions give that) and not also contiguous."""
+    return x.dim() == 5 and x.is_contiguous(memory_format=torch.channels_last_3d) and not x.is_contiguous()
+
+
+def upsampled(x: torch.Tensor) -> torch.Tensor:
+    """Trilinear x2 upsampling (``F.interpolate``), whose backward reads its gradient in ``x``'s layout.
 
     Concatenated to a skip, the result's gradient is a channel slice of the concatenation's, and
-    PyTorch's CPU trilinear backward on a slice of a channels-last gradient (fast_layout's) is slow:
-    upsampling [4, 16, 16^3] and concatenating it to [4, 8, 32^3], forward and backward, took 14.8
-    against 6.9 ms with the gradient made contiguous first (bfloat16, two threads, one-off timing).
+    PyTorch's CPU trilinear backward on a slice of a channels-last gradient is slow: upsampling
+    [4, 16, 16^3] and concatenating it to [4, 8, 32^3], forward and backward, took 14.8 against 6.9
+    ms with the gradient made contiguous first (bfloat16, two threads, one-off timing).
     """
-    return _GradientInLayout.apply(F.interpolate(x, scale_factor=scale_factor, mode=mode))
+    return _GradientInLayout.apply(F.interpolate(x, scale_factor=2, mode="trilinear"))
 
 
 class _GradientInLayout(torch.autograd.Function):
@@ -48,8 +53,7 @@ class _GradientInLayout(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x: torch.Tensor) -> torch.Tensor:
-        last = x.dim() == 5 and x.is_contiguous(memory_format=torch.channels_last_3d) and not x.is_contiguous()
-        ctx.layout = torch.channels_last_3d if last else torch.contiguous_format
+        ctx.layout = torch.channels_last_3d if is_channels_last_3d(x) else torch.contiguous_format
         return x.view_as(x)
 
     @staticmethod

@@ -8,6 +8,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .functional import is_channels_last_3d
+
 
 def conv3d(input: torch.Tensor, weight: torch.Tensor, bias, padding: tuple[int, int, int],
            stride: tuple[int, int, int] = (1, 1, 1), dilation: tuple[int, int, int] = (1, 1, 1),
@@ -92,8 +94,7 @@ def upsampled_conv3d(x: torch.Tensor, conv: nn.Conv3d) -> torch.Tensor:
     bias = conv.bias.repeat(8) if conv.bias is not None else None
     phases = conv3d(x, weight, bias, (1, 1, 1)).unflatten(1, (2, 2, 2, out_channels))  # [B, 2, 2, 2, O, d+1, h+1, w+1]
     # Channels-last in, channels-last out, so the layers after it keep oneDNN's layout.
-    last = x.is_contiguous(memory_format=torch.channels_last_3d) and not x.is_contiguous()
-    return _Interleave.apply(phases, last)
+    return _Interleave.apply(phases, is_channels_last_3d(x))
 
 
 _PHASES = [(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)]
