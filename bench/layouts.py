@@ -21,6 +21,7 @@ import recon.plugins.decoders.unet3d as unet3d
 from recon.core import build_model, load_pipeline
 from recon.core.bench import alternate, random_init, random_target, training_step
 from recon.core.engine.device import autocast
+from recon.core.engine.host_memory import keep_freed_memory
 
 UPSAMPLED = unet3d.upsampled
 
@@ -45,6 +46,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    keep_freed_memory()  # as the recon command, and so the trainer, has it
     spec = random_init(load_pipeline(args.pipeline))
     batch, size = args.batch or spec.train.batch_size, spec.data.image_size
     images = torch.randn(batch, len(spec.data.views), 3, size, size, generator=torch.Generator().manual_seed(0))

@@ -2,13 +2,13 @@
 # whose last layer predicts each voxel's 8 children, so the 64^3 output costs no 64^3 convolutions
 # (and loses nothing measurable: the true masks' hull carved at 32^3 and upsampled scores the
 # same IoU as the one carved at 64^3 on randomly posed shapes, 0.741 against 0.740).
-# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.895
-# after these 40 epochs in bfloat16, averaged over the views' 8 turns, against 0.740 for the visual
-# hull from the true masks (with one convolution a level in the 3D U-Net 0.892; without the new
+# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.8996
+# after these 44 epochs in bfloat16, averaged over the views' 8 turns, against 0.740 for the visual
+# hull from the true masks (with 40 epochs 0.895; with one convolution a level in the 3D U-Net 0.892; without the new
 # backgrounds and colours either 0.888; without the encoder's context 0.882; with each view
 # guessing its own exits too 0.874; 30 epochs of that in float32: 0.861 and 0.856 in two runs,
 # 0.851 from the model alone; 0.837 with 20 epochs and the statistics unprojected).
-# On the same kinds generated with pose none: 0.982 against the hull's 0.930 (before the new
+# On the same kinds generated with pose none, with 40 epochs: 0.982 against the hull's 0.930 (before the new
 # backgrounds, colours and the 3D U-Net's second convolutions 0.981; with neither context nor
 # opposite exits either 0.980; 30 epochs of that in float32: 0.976).
 base: recon_lift
@@ -87,9 +87,13 @@ train:
   # (bench/train_variants.py), so 40 take about the time 30 did; test IoU 0.874 against 0.861,
   # in 52 minutes of epochs on two threads (61-84 s, median 75 s, two slowed by other jobs). The
   # pipeline before the 3D U-Net's second convolutions: 51 minutes (68-86 s, median 77 s, on two
-  # idle threads) in one run, 41.5 (59-84 s, median 62 s) in another; as it is now, 45.5 minutes
-  # (66-71 s, median 68 s).
-  epochs: 40
+  # idle threads) in one run, 41.5 (59-84 s, median 62 s) in another; with the 3D U-Net's second
+  # convolutions, 45.5 minutes (66-71 s, median 68 s).
+  # 44 epochs, not 40, for about the time 40 took before the trainer's layout measures (a training
+  # step 0.90x, bench/layouts.py): test IoU 0.8996 against 0.895, val ahead at the same fraction of
+  # the schedule in 37 of 43 epochs; 50.5 minutes of epochs (median 68 s) on a machine slower that
+  # day (its val passes, which the measures do not touch, a median 3.78 against 3.49 s).
+  epochs: 44
   batch_size: 4
   accumulation_steps: 1
   lr: 0.001
