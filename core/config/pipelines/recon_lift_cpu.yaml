@@ -2,9 +2,9 @@
 # whose last layer predicts each voxel's 8 children, so the 64^3 output costs no 64^3 convolutions
 # (and loses nothing measurable: the true masks' hull carved at 32^3 and upsampled scores the
 # same IoU as the one carved at 64^3 on randomly posed shapes, 0.741 against 0.740).
-# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.8996
+# Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.9003
 # after these 44 epochs in bfloat16, averaged over the views' 8 turns, against 0.740 for the visual
-# hull from the true masks (with 40 epochs 0.895; with one convolution a level in the 3D U-Net 0.892; without the new
+# hull from the true masks (with half the views' backgrounds swapped 0.8996; that with 40 epochs 0.895; with one convolution a level in the 3D U-Net 0.892; without the new
 # backgrounds and colours either 0.888; without the encoder's context 0.882; with each view
 # guessing its own exits too 0.874; 30 epochs of that in float32: 0.861 and 0.856 in two runs,
 # 0.851 from the model alone; 0.837 with 20 epochs and the statistics unprojected).
@@ -25,8 +25,10 @@ data:
     # alike in every view (hue turned by up to half the circle, as the generator draws its hues
     # uniformly), so photo-consistency still holds: test IoU after the 40 epochs 0.892 against
     # 0.888, val loss 0.148 against 0.153 for a training loss 0.133 against 0.120 (less overfitted).
-    # Every view with a new background (p 1) was level with half of them: 0.894 against 0.895.
-    background_swap: {p: 0.5}
+    # Every view with a new background (p 1), at 40 epochs: 0.894 against 0.895 (val with the turns
+    # 0.9015 against 0.8981); at the 44 below: 0.9003 against 0.8996, val ahead in each of the last
+    # 10 epochs by 0.003-0.006 (0.896 against 0.892 at best), with the turns 0.9047 against 0.9044.
+    background_swap: {p: 1.0}
     color_jitter: {p: 0.8, per: sample, hue: 0.5, brightness: 0.1, contrast: 0.1, saturation: 0.1}
 model:
   encoder:
@@ -90,9 +92,10 @@ train:
   # idle threads) in one run, 41.5 (59-84 s, median 62 s) in another; with the 3D U-Net's second
   # convolutions, 45.5 minutes (66-71 s, median 68 s).
   # 44 epochs, not 40, for about the time 40 took before the trainer's layout measures (a training
-  # step 0.90x, bench/layouts.py): test IoU 0.8996 against 0.895, val ahead at the same fraction of
+  # step 0.90x, bench/layouts.py), with background_swap p 0.5: test IoU 0.8996 against 0.895, val ahead at the same fraction of
   # the schedule in 37 of 43 epochs; 50.5 minutes of epochs (median 68 s) on a machine slower that
   # day (its val passes, which the measures do not touch, a median 3.78 against 3.49 s).
+  # With every background swapped: 49.6 minutes (62-75 s, median 67 s).
   epochs: 44
   batch_size: 4
   accumulation_steps: 1
