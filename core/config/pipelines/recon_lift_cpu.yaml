@@ -4,12 +4,14 @@
 # same IoU as the one carved at 64^3 on randomly posed shapes, 0.741 against 0.740).
 # Measured on the 1000-sample 64 px / 64^3 dataset (pose any; 800 train, 100 test): test IoU 0.9003
 # after these 44 epochs in bfloat16, averaged over the views' 8 turns, against 0.740 for the visual
-# hull from the true masks (with half the views' backgrounds swapped 0.8996; that with 40 epochs 0.895; with one convolution a level in the 3D U-Net 0.892; without the new
-# backgrounds and colours either 0.888; without the encoder's context 0.882; with each view
+# hull from the true masks (with half the views' backgrounds swapped 0.8996; that with 40 epochs
+# 0.895; with one convolution a level in the 3D U-Net 0.892; without the new backgrounds and
+# colours either 0.888; without the encoder's context 0.882; with each view
 # guessing its own exits too 0.874; 30 epochs of that in float32: 0.861 and 0.856 in two runs,
 # 0.851 from the model alone; 0.837 with 20 epochs and the statistics unprojected).
-# On the same kinds generated with pose none, with 40 epochs: 0.982 against the hull's 0.930 (before the new
-# backgrounds, colours and the 3D U-Net's second convolutions 0.981; with neither context nor
+# On the same kinds generated with pose none, with 40 epochs and half the backgrounds swapped: 0.982
+# against the hull's 0.930 (before the new backgrounds, colours and the 3D U-Net's second
+# convolutions 0.981; with neither context nor
 # opposite exits either 0.980; 30 epochs of that in float32: 0.976).
 base: recon_lift
 description: The lifting design at CPU size; trains on 1000 samples at 64^3 on two cores.
@@ -92,9 +94,10 @@ train:
   # idle threads) in one run, 41.5 (59-84 s, median 62 s) in another; with the 3D U-Net's second
   # convolutions, 45.5 minutes (66-71 s, median 68 s).
   # 44 epochs, not 40, for about the time 40 took before the trainer's layout measures (a training
-  # step 0.90x, bench/layouts.py), with background_swap p 0.5: test IoU 0.8996 against 0.895, val ahead at the same fraction of
-  # the schedule in 37 of 43 epochs; 50.5 minutes of epochs (median 68 s) on a machine slower that
-  # day (its val passes, which the measures do not touch, a median 3.78 against 3.49 s).
+  # step 0.90x, bench/layouts.py), with background_swap p 0.5: test IoU 0.8996 against 0.895, val
+  # ahead at the same fraction of the schedule in 37 of 43 epochs; 50.5 minutes of epochs (median
+  # 68 s) on a slower machine (its val passes, which the measures do not touch, a median 3.78
+  # against 3.49 s).
   # With every background swapped: 49.6 minutes (62-75 s, median 67 s).
   epochs: 44
   batch_size: 4
