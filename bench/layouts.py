@@ -19,7 +19,7 @@ from torch import nn
 
 import recon.plugins.decoders.unet3d as unet3d
 from recon.core import build_model, load_pipeline
-from recon.core.bench import alternate, random_init, random_target, training_step
+from recon.core.bench import alternate, print_step_times, random_init, random_target, random_views, training_step
 from recon.core.engine.device import autocast
 from recon.core.engine.host_memory import keep_freed_memory
 
@@ -48,9 +48,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     keep_freed_memory()  # as the recon command, and so the trainer, has it
     spec = random_init(load_pipeline(args.pipeline))
-    batch, size = args.batch or spec.train.batch_size, spec.data.image_size
-    images = torch.randn(batch, len(spec.data.views), 3, size, size, generator=torch.Generator().manual_seed(0))
-    target = random_target(spec, batch)
+    batch = args.batch or spec.train.batch_size
+    images, target = random_views(spec, batch), random_target(spec, batch)
     variants = {"both": (True, True), "no bn copies": (False, True), "no upsampling grad": (True, False), "neither": (False, False)}
     steps = {}
     for name, (bn_copies, upsampling_grad) in variants.items():
@@ -67,10 +66,7 @@ def main() -> None:
         steps[name] = run
     times = alternate(steps, args.repeats, args.rounds)
     unet3d.upsampled = UPSAMPLED
-    base = times["neither"]
-    print(f"{args.pipeline}, a training step at batch {batch}, {args.threads} thread(s), median of {args.rounds} rounds:")
-    for name, t in times.items():
-        print(f"  {name}: {t * 1e3:.0f} ms, {t / base:.2f}x the step without either")
+    print_step_times(args.pipeline, batch, args.threads, args.rounds, times, "neither", "the step without either")
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ import argparse
 import torch
 
 from recon.core import build_model, load_pipeline
-from recon.core.bench import alternate, random_init, random_target, training_step
+from recon.core.bench import alternate, print_step_times, random_init, random_target, random_views, training_step
 from recon.core.engine.device import autocast
 
 
@@ -38,15 +38,10 @@ def main() -> None:
     for name, sets in variants.items():
         spec = random_init(load_pipeline(args.pipeline, sets))
         batch = args.batch or batch or spec.train.batch_size  # every variant on the pipeline's batch
-        size = spec.data.image_size
-        images = torch.randn(batch, len(spec.data.views), 3, size, size, generator=torch.Generator().manual_seed(0))
-        steps[name], _ = training_step(spec, build_model(spec), images, random_target(spec, batch),
+        steps[name], _ = training_step(spec, build_model(spec), random_views(spec, batch), random_target(spec, batch),
                                        autocast=autocast(spec.train, torch.device("cpu")))
     times = alternate(steps, args.repeats, args.rounds)
-    base = times["pipeline"]
-    print(f"{args.pipeline}, a training step at batch {batch}, {args.threads} thread(s), median of {args.rounds} rounds:")
-    for name, t in times.items():
-        print(f"  {name}: {t * 1e3:.0f} ms, {t / base:.2f}x the pipeline's")
+    print_step_times(args.pipeline, batch, args.threads, args.rounds, times, "pipeline", "the pipeline's")
 
 
 if __name__ == "__main__":

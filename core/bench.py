@@ -262,6 +262,21 @@ def random_target(spec, batch: int, device: torch.device = torch.device("cpu")) 
     return (torch.rand(batch, *(spec.data.resolution,) * 3) > 0.8).float().to(device)
 
 
+def random_views(spec, batch: int) -> torch.Tensor:
+    """A random batch of the pipeline's views, ``[B, V, 3, S, S]``, the same on every call (seed 0),
+    so the variants of a timed comparison read the same input."""
+    size = spec.data.image_size
+    return torch.randn(batch, len(spec.data.views), 3, size, size, generator=torch.Generator().manual_seed(0))
+
+
+def print_step_times(pipeline: str, batch: int, threads: int, rounds: int, times: dict[str, float], base: str,
+                     against: str) -> None:
+    """Each timed variant's training step, and its ratio to the ``base`` variant's (``against`` names it)."""
+    print(f"{pipeline}, a training step at batch {batch}, {threads} thread(s), median of {rounds} rounds:")
+    for name, t in times.items():
+        print(f"  {name}: {t * 1e3:.0f} ms, {t / times[base]:.2f}x {against}")
+
+
 def _bench_training(spec, model, images, masks, autocast, repeats, device) -> dict[str, Any]:
     step, optimizer = training_step(spec, model, images, random_target(spec, images.shape[0], device), masks, autocast, device)
 
