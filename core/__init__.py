@@ -5,15 +5,15 @@
 >>> model = build_model(spec)
 """
 
-from .errors import CheckpointError, DataError, PipelineError, PluginError, ReconError, ShapeError
-from .model.contracts import FeatureSpec
-from .model.layers import Conv3d, UpsamplingSequential
-from .model.stages import BuildContext, Decoder, Encoder, FusionOutput, Fuser, Loss, Params, PostProcessor, Stage
-from .registry import ENTRY_POINT_GROUP, get_registry, hookimpl, reset_registry
-from .config.loader import dump_pipeline, load_pipeline, load_pipeline_dict
-from .config.schema import PipelineSpec
-from .model.builder import PostprocChain, build_loss, build_model, build_postproc, build_stage
-from .model.reconstructor import Reconstructor, ReconOutput
+from recon.core.errors import CheckpointError, DataError, PipelineError, PluginError, ReconError, ShapeError
+from recon.core.model.contracts import FeatureSpec
+from recon.core.model.layers import Conv3d, UpsamplingSequential
+from recon.core.model.stages import BuildContext, Decoder, Encoder, FusionOutput, Fuser, Loss, Params, PostProcessor, Stage
+from recon.core.registry import ENTRY_POINT_GROUP, get_registry, hookimpl, reset_registry
+from recon.core.config.loader import dump_pipeline, load_pipeline, load_pipeline_dict
+from recon.core.config.schema import PipelineSpec
+from recon.core.model.builder import PostprocChain, build_loss, build_model, build_postproc, build_stage
+from recon.core.model.reconstructor import Reconstructor, ReconOutput
 
 __version__ = "0.1.0"
 

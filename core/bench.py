@@ -24,14 +24,14 @@ from typing import Any, Callable, Iterator
 
 import torch
 
-from .config.loader import load_pipeline
-from .errors import PipelineError
-from .engine.device import fast_layout, make_optimizer, pick_device
-from .engine.host_memory import release_freed_memory
-from .engine.loop import probabilities
-from .evaluation.evaluate import turns
-from .model.builder import build_loss, build_model, build_postproc
-from .model.inference import optimise_for_inference
+from recon.core.config.loader import load_pipeline
+from recon.core.errors import PipelineError
+from recon.core.engine.device import fast_layout, make_optimizer, pick_device
+from recon.core.engine.host_memory import release_freed_memory
+from recon.core.engine.loop import probabilities
+from recon.core.evaluation.evaluate import turns
+from recon.core.model.builder import build_loss, build_model, build_postproc
+from recon.core.model.inference import optimise_for_inference
 
 # Samples in the generated dataset that the loader is timed on: a few batches after warm-up.
 DATA_SAMPLES = 48
@@ -299,8 +299,8 @@ def _bench_training(spec, model, images, masks, autocast, repeats, device) -> di
 
 def _bench_data(spec, train_samples_s: float | None) -> dict[str, Any]:
     """Generation and loading of a small dataset at the pipeline's sizes, in a temporary folder."""
-    from .data import generate_dataset
-    from .data.bench import bench_loader
+    from recon.core.data import generate_dataset
+    from recon.core.data.bench import bench_loader
 
     with tempfile.TemporaryDirectory(prefix="recon-bench-") as tmp:
         start = time.perf_counter()
@@ -384,7 +384,7 @@ def run_bench(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
-    from .cli import add_set_arg
+    from recon.core.cli import add_set_arg
 
     p = sub.add_parser("bench", help="time a pipeline against its bare encoder, in one process")
     p.add_argument("--pipeline", default="enhanced_pix2vox")

@@ -12,8 +12,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from .engine.host_memory import keep_freed_memory
-from .errors import ReconError
+from recon.core.engine.host_memory import keep_freed_memory
+from recon.core.errors import ReconError
 
 console = Console()
 err_console = Console(stderr=True)
@@ -37,7 +37,7 @@ def add_set_arg(parser: argparse.ArgumentParser) -> None:
 
 
 def _plugins(args: argparse.Namespace) -> int:
-    from .registry import get_registry
+    from recon.core.registry import get_registry
 
     registry = get_registry()
     if args.pipelines:
@@ -57,7 +57,7 @@ def _plugins(args: argparse.Namespace) -> int:
 
 
 def _validate(args: argparse.Namespace) -> int:
-    from .config.loader import dump_pipeline, load_pipeline
+    from recon.core.config.loader import dump_pipeline, load_pipeline
 
     spec = load_pipeline(args.pipeline, args.overrides)
     console.print(dump_pipeline(spec), end="", markup=False, highlight=False)
@@ -66,7 +66,7 @@ def _validate(args: argparse.Namespace) -> int:
 
 
 def _schema(args: argparse.Namespace) -> int:
-    from .config.jsonschema import pipeline_json_schema
+    from recon.core.config.jsonschema import pipeline_json_schema
 
     print(json.dumps(pipeline_json_schema(), indent=2))
     return 0

@@ -21,16 +21,16 @@ from typing import Callable, Iterable, Iterator, Mapping, Optional, Sequence, Un
 import numpy as np
 import torch
 
-from .bench import wall_seconds
-from .data import layout
-from .engine.checkpoint import load_model, read_checkpoint
-from .engine.loop import probabilities
-from .errors import DataError, ShapeError
-from .geometry import VIEW_NAMES
-from .model.builder import build_postproc
-from .model.inference import optimise_for_inference
-from .data.dataset import normalize
-from .outputs.images import Aspect, ImageSource, LoadedImage, fit_square, read_image
+from recon.core.bench import wall_seconds
+from recon.core.data import layout
+from recon.core.engine.checkpoint import load_model, read_checkpoint
+from recon.core.engine.loop import probabilities
+from recon.core.errors import DataError, ShapeError
+from recon.core.geometry import VIEW_NAMES
+from recon.core.model.builder import build_postproc
+from recon.core.model.inference import optimise_for_inference
+from recon.core.data.dataset import normalize
+from recon.core.outputs.images import Aspect, ImageSource, LoadedImage, fit_square, read_image
 
 ViewSource = Union[ImageSource, LoadedImage]
 ViewsLike = Union[Mapping[str, ViewSource], Sequence[ViewSource]]
@@ -257,7 +257,7 @@ def _timed(fn: Callable[[], object], repeats: int) -> float:
 
 
 def _synthetic_sample(pipe: ReconstructionPipeline, folder: Path) -> dict[str, Path]:
-    from .data.generator import Settings, generate_sample
+    from recon.core.data.generator import Settings, generate_sample
 
     spec = pipe.spec.data
     settings = Settings(spec.seed, spec.resolution, spec.image_size, pipe.trained_views, tuple(spec.kinds),
@@ -274,7 +274,7 @@ def benchmark(checkpoint: Union[str, Path], views_dir: Optional[Path] = None, re
               batch: int = 8, formats: Sequence[str] = BENCH_FORMATS) -> dict[str, float]:
     """End-to-end time of one 5-view sample (decode, preprocess, model, post-process, write)
     against the bare encoder on the same tensors, and batch throughput; all in this process."""
-    from .outputs.export import write_outputs
+    from recon.core.outputs.export import write_outputs
 
     pipe = ReconstructionPipeline.from_checkpoint(checkpoint)
     with tempfile.TemporaryDirectory(prefix="recon-bench-") as tmp:

@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from .outputs.export import FORMATS, parse_formats, write_outputs
+from recon.core.outputs.export import FORMATS, parse_formats, write_outputs
 
 console = Console()
 
@@ -29,10 +29,10 @@ def _describe(rec, out: Path, files) -> None:
 
 
 def _reconstruct(args: argparse.Namespace) -> int:
-    from .reconstruct import ReconstructionPipeline, samples_in, views_from_files
+    from recon.core.reconstruct import ReconstructionPipeline, samples_in, views_from_files
 
     formats = parse_formats(args.format)
-    from .engine.device import pick_device
+    from recon.core.engine.device import pick_device
 
     pipe = ReconstructionPipeline.from_checkpoint(args.checkpoint, threshold=args.threshold, aspect=args.aspect,
                                                   device=pick_device(args.device))
@@ -61,7 +61,7 @@ def _reconstruct(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from .serve import serve
+    from recon.core.serve import serve
 
     serve(args.checkpoint, host=args.host, port=args.port, out_dir=args.out)
     return 0

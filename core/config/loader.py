@@ -14,9 +14,9 @@ from typing import Any, Iterable, Optional, Sequence
 import yaml
 from pydantic import BaseModel, ValidationError
 
-from ..errors import PipelineError, PluginError
-from ..registry import Registry, get_registry, suggest
-from .schema import PipelineSpec
+from recon.core.errors import PipelineError, PluginError
+from recon.core.registry import Registry, get_registry, suggest
+from recon.core.config.schema import PipelineSpec
 
 PIPELINE_SUFFIXES = (".yaml", ".yml", ".json")
 

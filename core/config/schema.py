@@ -10,7 +10,7 @@ from typing import Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..data.spec import DataSpec, StageSpec
+from recon.core.data.spec import DataSpec, StageSpec
 
 
 class Strict(BaseModel):

@@ -6,7 +6,7 @@ generator's worker processes start without importing torch.
 
 from importlib import import_module
 
-from .spec import SHAPE_KINDS, AugmentSpec, DataSpec
+from recon.core.data.spec import SHAPE_KINDS, AugmentSpec, DataSpec
 
 _LAZY = {
     "generate_dataset": ".generator",

@@ -9,14 +9,14 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from ..errors import DataError
-from .spec import SHAPE_KINDS
+from recon.core.errors import DataError
+from recon.core.data.spec import SHAPE_KINDS
 
 console = Console()
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from .generator import generate_dataset
+    from recon.core.data.generator import generate_dataset
 
     overrides = {"samples": args.samples, "seed": args.seed, "resolution": args.resolution,
                  "image_size": args.image_size, "pose": args.pose, "voxelizer": args.voxelizer}
@@ -28,7 +28,7 @@ def _generate(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from .check import check_dataset
+    from recon.core.data.check import check_dataset
 
     problems = check_dataset(args.dir)
     if not problems:
@@ -42,7 +42,7 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _show(args: argparse.Namespace) -> int:
-    from .show import show_sample
+    from recon.core.data.show import show_sample
 
     sid = args.id.zfill(6) if args.id.isdigit() else args.id
     if not (Path(args.dir) / "samples" / sid).is_dir():

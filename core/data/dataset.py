@@ -14,11 +14,11 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from ..errors import DataError
-from ..geometry import VIEW_NAMES, ViewError, check_views, view_symmetries
-from . import layout
-from .augment import Augmenter
-from .spec import AugmentSpec
+from recon.core.errors import DataError
+from recon.core.geometry import VIEW_NAMES, ViewError, check_views, view_symmetries
+from recon.core.data import layout
+from recon.core.data.augment import Augmenter
+from recon.core.data.spec import AugmentSpec
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)

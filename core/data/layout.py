@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import DataError
+from recon.core.errors import DataError
 
 MANIFEST = "manifest.json"
 SAMPLES = "samples"

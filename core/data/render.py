@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..geometry import VIEWS
-from .pose import Pose
-from .shapes import Shape
-from .spec import BACKGROUND_KINDS as BACKGROUNDS
+from recon.core.geometry import VIEWS
+from recon.core.data.pose import Pose
+from recon.core.data.shapes import Shape
+from recon.core.data.spec import BACKGROUND_KINDS as BACKGROUNDS
 PATTERNS: tuple[str, ...] = ("plain", "stripes", "checks", "bands")
 
 HIT_EPS = 1e-4  # local units: the object's largest side is about 1

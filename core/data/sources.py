@@ -21,12 +21,12 @@ from typing import Any, ClassVar, Optional
 
 from pydantic import Field
 
-from ..errors import DataError, PipelineError
-from ..geometry import VIEW_NAMES
-from ..model.stages import Params, Stage
-from ..registry.hookspecs import hookimpl
-from . import layout
-from .spec import DataSpec
+from recon.core.errors import DataError, PipelineError
+from recon.core.geometry import VIEW_NAMES
+from recon.core.model.stages import Params, Stage
+from recon.core.registry.hookspecs import hookimpl
+from recon.core.data import layout
+from recon.core.data.spec import DataSpec
 
 DATASETS_DIR = Path("datasets")
 
@@ -78,7 +78,7 @@ class DatasetSource(Stage):
 
 def build_source(data: DataSpec) -> DatasetSource:
     """The source plugin of a pipeline's ``data`` section."""
-    from ..model.builder import build_stage
+    from recon.core.model.builder import build_stage
 
     return build_stage("dataset", data.source, data)
 
@@ -94,7 +94,7 @@ class _ConventionsLayout(DatasetSource):
                                 f"views of CONVENTIONS.md ({', '.join(VIEW_NAMES)}); a dataset's own views need its source")
 
     def open(self, root: Path, split: str, augment: bool = False, load_points: bool = False):
-        from .dataset import MultiViewDataset
+        from recon.core.data.dataset import MultiViewDataset
 
         data = self.data
         return MultiViewDataset(root, split, views=data.views, augment=data.augment if augment else None,
@@ -133,7 +133,7 @@ class SyntheticSource(_ConventionsLayout):
 
     def prepare(self, root: Path, progress: bool = True) -> Path:
         if not (root / layout.MANIFEST).is_file():
-            from .generator import generate_dataset
+            from recon.core.data.generator import generate_dataset
 
             generate_dataset(root, self.data, progress=progress)
         self.check(root)

@@ -7,7 +7,7 @@ from typing import Any, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from ..geometry import VIEW_NAMES, ViewError, check_views
+from recon.core.geometry import VIEW_NAMES, ViewError, check_views
 
 SHAPE_KINDS: tuple[str, ...] = ("cube", "sphere", "cylinder", "cone", "torus", "pyramid", "prism", "ellipsoid")
 BACKGROUND_KINDS: tuple[str, ...] = ("flat", "gradient", "noise", "stripes", "checks", "texture")

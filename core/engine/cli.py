@@ -8,8 +8,8 @@ from pathlib import Path
 
 from rich.console import Console
 
-from ..cli import add_pipeline_args
-from ..errors import PipelineError, ReconError
+from recon.core.cli import add_pipeline_args
+from recon.core.errors import PipelineError, ReconError
 
 console = Console(stderr=True, highlight=False, soft_wrap=True)
 
@@ -28,7 +28,7 @@ def _training_args(p: argparse.ArgumentParser) -> None:
 
 def _pipeline(args: argparse.Namespace):
     """The pipeline of a fresh run, its stages checked (`_check_stages`), or None for --resume."""
-    from ..config.loader import load_pipeline
+    from recon.core.config.loader import load_pipeline
 
     pipeline = args.pipeline_option or args.pipeline
     if args.resume is not None:
@@ -49,8 +49,8 @@ def _check_stages(spec) -> None:
     parameters does so before a dataset is generated for the run, not minutes after."""
     import torch
 
-    from ..model.builder import build_loss, build_model, build_postproc
-    from .checkpoint import without_pretrained
+    from recon.core.model.builder import build_loss, build_model, build_postproc
+    from recon.core.engine.checkpoint import without_pretrained
 
     build_loss(spec)
     build_postproc(spec)
@@ -64,8 +64,8 @@ def _check_stages(spec) -> None:
 
 
 def _dataset(spec, args: argparse.Namespace) -> Path:
-    from . import distributed
-    from .datasets import dataset_root, ensure_dataset
+    from recon.core.engine import distributed
+    from recon.core.engine.datasets import dataset_root, ensure_dataset
 
     root = dataset_root(spec, args.data)
     return distributed.main_first(lambda: ensure_dataset(spec, root, progress=not args.quiet),
@@ -73,7 +73,7 @@ def _dataset(spec, args: argparse.Namespace) -> Path:
 
 
 def _trainer(args: argparse.Namespace):
-    from .train import resume, start
+    from recon.core.engine.train import resume, start
 
     spec = _pipeline(args)
     if spec is None:
@@ -84,7 +84,7 @@ def _trainer(args: argparse.Namespace):
 def _launch(args: argparse.Namespace) -> int:
     """``--nproc N``: this command again in N processes under torchrun, the dataset made first
     (here, once) so no process waits on it."""
-    from . import distributed
+    from recon.core.engine import distributed
 
     if args.nproc < 1:
         raise PipelineError(f"--nproc must be 1 or more (got {args.nproc})")
@@ -105,7 +105,7 @@ def _launch(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace):
-    from . import distributed
+    from recon.core.engine import distributed
 
     trainer = _trainer(args)
     d = trainer.display
@@ -143,7 +143,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from ..evaluation.evaluate import evaluate_checkpoint
+    from recon.core.evaluation.evaluate import evaluate_checkpoint
 
     if args.nproc != 1:
         return _launch(args)
@@ -160,8 +160,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from ..evaluation.evaluate import evaluate_checkpoint
-    from .run_folder import RunFolder
+    from recon.core.evaluation.evaluate import evaluate_checkpoint
+    from recon.core.engine.run_folder import RunFolder
 
     if (args.run is None) == (args.checkpoint is None):
         raise PipelineError("give exactly one of --run RUN or --checkpoint CKPT")
@@ -173,7 +173,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from ..evaluation.compare import compare, render
+    from recon.core.evaluation.compare import compare, render
 
     text = render(compare(args.runs), args.format)
     if args.out:

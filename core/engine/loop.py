@@ -9,10 +9,10 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from ..config.schema import TrainSpec
-from ..geometry import view_symmetries
-from ..model.reconstructor import ReconOutput
-from .device import autocast
+from recon.core.config.schema import TrainSpec
+from recon.core.geometry import view_symmetries
+from recon.core.model.reconstructor import ReconOutput
+from recon.core.engine.device import autocast
 
 
 def epoch_generator(seed: int, epoch: int, rank: int = 0) -> torch.Generator:
@@ -45,7 +45,7 @@ def make_loader(dataset: Dataset, batch_size: int, workers: int, *, seed: int = 
                 pin_memory: bool = False) -> DataLoader:
     """``start`` counts samples of the whole (all processes') order; ``pin_memory`` lets the copies
     to a GPU overlap (``to_device`` is non-blocking)."""
-    from ..data import collate_views
+    from recon.core.data import collate_views
 
     kw: dict[str, Any] = {}
     if shuffle:

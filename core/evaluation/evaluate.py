@@ -17,14 +17,14 @@ from typing import Any, Optional, Sequence
 import numpy as np
 import torch
 
-from ..config.schema import PipelineSpec
-from ..engine.datasets import open_split
-from ..engine.loop import make_loader, predict
-from ..errors import PipelineError
-from ..geometry import ViewError, view_symmetries
-from ..model.builder import PostprocChain, build_postproc
-from .metrics import MetricAccumulator, binarize, classification_scores, confusion_matrix, iou
-from .thresholds import ThresholdSweep, choose_threshold
+from recon.core.config.schema import PipelineSpec
+from recon.core.engine.datasets import open_split
+from recon.core.engine.loop import make_loader, predict
+from recon.core.errors import PipelineError
+from recon.core.geometry import ViewError, view_symmetries
+from recon.core.model.builder import PostprocChain, build_postproc
+from recon.core.evaluation.metrics import MetricAccumulator, binarize, classification_scores, confusion_matrix, iou
+from recon.core.evaluation.thresholds import ThresholdSweep, choose_threshold
 
 
 @dataclass
@@ -223,11 +223,11 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
     """Evaluate a checkpoint and write its report (and predictions) into ``out``: by default the
     run folder the checkpoint belongs to, else the checkpoint's folder. ``symmetries`` overrides
     the stored pipeline's ``eval.symmetries``."""
-    from ..engine.checkpoint import load_model, read_checkpoint
-    from ..engine.datasets import dataset_root, ensure_dataset
-    from ..engine.device import fast_layout, pick_device
-    from ..engine.run_folder import RunFolder
-    from ..outputs.report import write_html_report, write_json
+    from recon.core.engine.checkpoint import load_model, read_checkpoint
+    from recon.core.engine.datasets import dataset_root, ensure_dataset
+    from recon.core.engine.device import fast_layout, pick_device
+    from recon.core.engine.run_folder import RunFolder
+    from recon.core.outputs.report import write_html_report, write_json
 
     checkpoint = Path(checkpoint)
     payload = read_checkpoint(checkpoint)

@@ -40,8 +40,8 @@ from typing import Any, Hashable, Iterable, Optional, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..errors import ShapeError
-from .surface import face_centres_voxel_units
+from recon.core.errors import ShapeError
+from recon.core.evaluation.surface import face_centres_voxel_units
 
 CLASSES: tuple[str, str] = ("empty", "occupied")
 

@@ -11,12 +11,12 @@ from typing import Any, Mapping, Sequence, Union
 
 import numpy as np
 
-from ..config.schema import PipelineSpec, StageSpec
-from ..errors import PipelineError
-from ..registry import get_registry
-from .contracts import describe_kind
-from .reconstructor import Reconstructor
-from .stages import BuildContext, PostProcessor, Stage
+from recon.core.config.schema import PipelineSpec, StageSpec
+from recon.core.errors import PipelineError
+from recon.core.registry import get_registry
+from recon.core.model.contracts import describe_kind
+from recon.core.model.reconstructor import Reconstructor
+from recon.core.model.stages import BuildContext, PostProcessor, Stage
 
 SpecLike = Union[StageSpec, Mapping[str, Any]]
 

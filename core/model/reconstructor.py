@@ -7,9 +7,9 @@ from typing import Any, NamedTuple, Optional, Sequence
 import torch
 from torch import nn
 
-from ..errors import ShapeError
-from ..geometry import ViewError, check_views
-from .stages import Decoder, Encoder, Fuser
+from recon.core.errors import ShapeError
+from recon.core.geometry import ViewError, check_views
+from recon.core.model.stages import Decoder, Encoder, Fuser
 
 
 class ReconOutput(NamedTuple):

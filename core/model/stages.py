@@ -16,8 +16,8 @@ import torch
 from pydantic import BaseModel, ConfigDict
 from torch import nn
 
-from ..errors import ShapeError
-from .contracts import Feature, FeatureSpec
+from recon.core.errors import ShapeError
+from recon.core.model.contracts import Feature, FeatureSpec
 
 
 class Params(BaseModel):
@@ -176,7 +176,7 @@ def __getattr__(name: str):
     # builds on Stage and Params above, so it is imported on first use: at import time each module
     # would find the other half-made.
     if name == "STAGE_BASES":
-        from ..data.sources import DatasetSource
+        from recon.core.data.sources import DatasetSource
 
         bases = globals()["STAGE_BASES"] = {"dataset": DatasetSource, **_MODEL_STAGE_BASES}
         return bases

@@ -25,7 +25,7 @@ from typing import Union
 
 import numpy as np
 
-from ..errors import DataError, ShapeError
+from recon.core.errors import DataError, ShapeError
 
 PathLike = Union[str, Path]
 

@@ -22,13 +22,13 @@ from typing import TYPE_CHECKING, Literal, Sequence
 import cv2
 import numpy as np
 
-from ..errors import DataError
-from .binvox import write_binvox
-from .mesh import exposed_faces_mesh, export_mesh, marching_cubes_mesh
-from .viewer import voxel_figure, write_html
+from recon.core.errors import DataError
+from recon.core.outputs.binvox import write_binvox
+from recon.core.outputs.mesh import exposed_faces_mesh, export_mesh, marching_cubes_mesh
+from recon.core.outputs.viewer import voxel_figure, write_html
 
 if TYPE_CHECKING:
-    from ..reconstruct import Reconstruction
+    from recon.core.reconstruct import Reconstruction
 
 FORMATS: tuple[str, ...] = ("npy", "binvox", "obj", "ply", "stl", "html")
 MESH_FORMATS = ("obj", "ply", "stl")

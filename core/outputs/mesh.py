@@ -18,8 +18,8 @@ from typing import Callable, Union
 
 import numpy as np
 
-from ..errors import ReconError, ShapeError
-from ..evaluation.surface import cubic_grid, exposed_faces
+from recon.core.errors import ReconError, ShapeError
+from recon.core.evaluation.surface import cubic_grid, exposed_faces
 
 PathLike = Union[str, Path]
 
