@@ -19,9 +19,9 @@ from torch import nn
 
 import recon.plugins.decoders.unet3d as unet3d
 from recon.core import build_model, load_pipeline
-from recon.core.bench import alternate, print_step_times, random_init, random_target, random_views, training_step
-from recon.core.engine.device import autocast
-from recon.core.engine.host_memory import keep_freed_memory
+from recon.core.bench.model import alternate, print_step_times, random_init, random_target, random_views, training_step
+from recon.core.run.device import autocast
+from recon.core.run.host_memory import keep_freed_memory
 
 UPSAMPLED = unet3d.upsampled
 

@@ -19,9 +19,9 @@ import functools
 import torch
 
 from recon.core import FusionOutput, build_model, load_pipeline
-from recon.core.bench import alternate, random_init, random_target, training_step
-from recon.core.engine.device import fast_layout
-from recon.core.geometry import camera_to_grid, interval_volume, resample_maps
+from recon.core.bench.model import alternate, random_init, random_target, training_step
+from recon.core.run.device import fast_layout
+from recon.core.contracts.geometry import camera_to_grid, interval_volume, resample_maps
 from recon.plugins.fusers.lift import LiftFuser, _pairwise_distances
 
 _PLAIN = {"mean": lambda v: v.mean(dim=1), "max": lambda v: v.max(dim=1).values, "min": lambda v: v.min(dim=1).values}

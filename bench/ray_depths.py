@@ -24,10 +24,11 @@ import torch
 import torch.nn.functional as F
 
 from recon.core import PipelineError, ReconError
-from recon.core.engine.checkpoint import load_model
-from recon.core.engine.datasets import open_split
-from recon.core.engine.loop import forward, make_loader
-from recon.core.geometry import ray_intervals
+from recon.core.run.checkpoint import load_model
+from recon.core.run.datasets import open_split
+from recon.core.run.loader import make_loader
+from recon.core.run.predict import forward
+from recon.core.contracts.geometry import ray_intervals
 
 
 def ray_errors(checkpoint: Path, data: Path, split: str) -> dict[str, list[tuple[float, ...]]]:

@@ -16,8 +16,8 @@ import argparse
 import torch
 
 from recon.core import build_model, load_pipeline
-from recon.core.bench import alternate, print_step_times, random_init, random_target, random_views, training_step
-from recon.core.engine.device import autocast
+from recon.core.bench.model import alternate, print_step_times, random_init, random_target, random_views, training_step
+from recon.core.run.device import autocast
 
 
 def main() -> None:

@@ -1,26 +1,95 @@
-"""recon's public API: what plugins and users import.
+"""recon's public API: everything a plugin or a user imports, from this one module.
 
 >>> from recon.core import load_pipeline, build_model
 >>> spec = load_pipeline("enhanced_pix2vox", ["model.encoder.params.weights=none"])
 >>> model = build_model(spec)
+
+The names in ``__all__`` are the stable surface (docs/plugins.md lists them by purpose). The
+subpackages (``recon.core.contracts``, ``.registry``, ``.config``, ``.data``, ``.model``, ...) are
+internal: their module names may change between releases. Every built-in plugin imports from
+here only, as a third-party one would; a test holds them to it.
+
+Names that pull in a wing a plugin rarely needs (dataset generation, checkpoints, user-image
+reconstruction) load on first use, so importing a plugin stays cheap.
 """
 
-from recon.core.errors import CheckpointError, DataError, PipelineError, PluginError, ReconError, ShapeError
-from recon.core.model.contracts import FeatureSpec
-from recon.core.model.layers import Conv3d, UpsamplingSequential
-from recon.core.model.stages import BuildContext, Decoder, Encoder, FusionOutput, Fuser, Loss, Params, PostProcessor, Stage
-from recon.core.registry import ENTRY_POINT_GROUP, get_registry, hookimpl, reset_registry
+from importlib import import_module
+
+from recon.core.contracts.errors import (CheckpointError, DataError, PipelineError, PluginError, ReconError,
+                                         ShapeError)
+from recon.core.contracts.features import FeatureSpec
+from recon.core.contracts.geometry import (VIEW_NAMES, ViewError, as_seen_from, check_views, grid_to_camera,
+                                           hull_intervals, interval_volume, lift, no_camera_message, opposite_view,
+                                           ray_intervals, resample_maps, resize_mask, visual_hull, without_camera)
+from recon.core.contracts.images import IMAGENET_MEAN, IMAGENET_STD, denormalize, normalize
+from recon.core.contracts.nodes import StageSpec
+from recon.core.contracts.stages import (BuildContext, DatasetSource, Decoder, Encoder, FusionOutput, Fuser, Loss,
+                                         Params, PostProcessor, Stage)
+from recon.core.registry import ENTRY_POINT_GROUP, build_stage, get_registry, hookimpl, reset_registry
+from recon.core.config.data import DataSpec
 from recon.core.config.loader import dump_pipeline, load_pipeline, load_pipeline_dict
 from recon.core.config.schema import PipelineSpec
-from recon.core.model.builder import PostprocChain, build_loss, build_model, build_postproc, build_stage
-from recon.core.model.reconstructor import Reconstructor, ReconOutput
+from recon.core.model.builder import PostprocChain, build_loss, build_model, build_postproc
+from recon.core.model.functional import fold_children, soft_overlap, unfold_children, upsampled
+from recon.core.model.layers import Conv3d, UpsamplingSequential
+from recon.core.model.reconstructor import ReconOutput, Reconstructor
+from recon.core.outputs.binvox import Binvox, read_binvox, write_binvox
 
 __version__ = "0.1.0"
 
+# name -> module, imported on first use (PEP 562)
+_LAZY = {
+    "load_into": "recon.core.model.weights",
+    "load_state_dict_file": "recon.core.model.weights",
+    "torchvision_weights": "recon.core.model.weights",
+    "Augmenter": "recon.core.data.augment",
+    "MultiViewDataset": "recon.core.data.dataset",
+    "collate_views": "recon.core.data.dataset",
+    "generate_dataset": "recon.core.data.generator",
+    "MANIFEST": "recon.core.data.layout",
+    "read_manifest": "recon.core.data.layout",
+    "DATASETS_DIR": "recon.core.data.sources",
+    "data_hash": "recon.core.data.sources",
+    "load_model": "recon.core.run.checkpoint",
+    "ReconstructionPipeline": "recon.core.reconstruct.pipeline",
+}
+
 __all__ = [
-    "BuildContext", "CheckpointError", "Conv3d", "DataError", "Decoder", "ENTRY_POINT_GROUP", "Encoder", "FeatureSpec",
-    "FusionOutput", "Fuser", "Loss", "Params", "PipelineError", "PipelineSpec", "PluginError", "PostProcessor",
-    "PostprocChain", "ReconError", "ReconOutput", "Reconstructor", "ShapeError", "Stage", "build_loss",
-    "build_model", "build_postproc", "build_stage", "dump_pipeline", "get_registry", "hookimpl", "load_pipeline",
-    "UpsamplingSequential", "load_pipeline_dict", "reset_registry",
+    # stage contracts
+    "BuildContext", "DatasetSource", "Decoder", "Encoder", "FeatureSpec", "FusionOutput", "Fuser", "Loss", "Params",
+    "PostProcessor", "Stage", "StageSpec",
+    # errors a user reads
+    "CheckpointError", "DataError", "PipelineError", "PluginError", "ReconError", "ShapeError", "ViewError",
+    # the registry
+    "ENTRY_POINT_GROUP", "build_stage", "get_registry", "hookimpl", "reset_registry",
+    # pipelines
+    "DataSpec", "PipelineSpec", "dump_pipeline", "load_pipeline", "load_pipeline_dict",
+    # models
+    "PostprocChain", "ReconOutput", "Reconstructor", "build_loss", "build_model", "build_postproc", "load_model",
+    # layers and weights for plugins
+    "Conv3d", "UpsamplingSequential", "fold_children", "soft_overlap", "unfold_children", "upsampled", "load_into",
+    "load_state_dict_file", "torchvision_weights",
+    # views, cameras and grids
+    "VIEW_NAMES", "as_seen_from", "check_views", "grid_to_camera", "hull_intervals", "interval_volume", "lift",
+    "no_camera_message", "opposite_view", "ray_intervals", "resample_maps", "resize_mask", "visual_hull",
+    "without_camera",
+    # images and datasets
+    "IMAGENET_MEAN", "IMAGENET_STD", "denormalize", "normalize", "Augmenter", "MultiViewDataset", "collate_views",
+    "generate_dataset", "MANIFEST", "read_manifest", "DATASETS_DIR", "data_hash",
+    # files
+    "Binvox", "read_binvox", "write_binvox",
+    # a user's images
+    "ReconstructionPipeline",
 ]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

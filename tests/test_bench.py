@@ -29,7 +29,7 @@ def test_bench_emits_every_figure_as_json(capsys):
 
 
 def test_bench_times_the_declared_turns(capsys, monkeypatch):
-    from recon.core.engine import loop
+    from recon.core.run import predict as loop
 
     calls = []
     turned = loop.turned_probabilities

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from recon.core.errors import DataError, ShapeError
+from recon.core.contracts.errors import DataError, ShapeError
 from recon.core.outputs.binvox import read_binvox, write_binvox
 
 FIXTURES = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "binvox"

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from recon.core.data import check_dataset, generate_dataset
-from recon.core.data.cli import register
-from recon.core.errors import DataError, ReconError
+from recon.core.cli.data import register
+from recon.core.contracts.errors import DataError, ReconError
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +95,7 @@ def test_cli_generate_and_show(tmp_path):
 
 
 def test_show_names_a_missing_sample(root):
-    from recon.core.data import show_sample
+    from recon.core.evaluation.sample_page import show_sample
 
     with pytest.raises(DataError, match="sample 000042"):
         show_sample(root, "000042")

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from recon.core.data import (IMAGENET_MEAN, IMAGENET_STD, AugmentSpec, MultiViewDataset, collate_views, denormalize,
-                             generate_dataset)
+from recon.core import IMAGENET_MEAN, IMAGENET_STD, MultiViewDataset, collate_views, denormalize, generate_dataset
+from recon.core.config.data import AugmentSpec
 from recon.core.data import layout
-from recon.core.errors import DataError
+from recon.core.contracts.errors import DataError
 
 
 @pytest.fixture(scope="module")
@@ -122,7 +122,7 @@ def test_colour_jitter_per_sample_treats_every_view_alike():
 
 
 def test_symmetries_turn_views_voxels_and_points_together(root):
-    from recon.core.geometry import project_mask, resize_mask, view_symmetries
+    from recon.core.contracts.geometry import project_mask, resize_mask, view_symmetries
 
     def on_grid(grid, points):
         index = np.clip(np.floor((points.numpy() + 0.5) * grid.shape[0]).astype(int), 0, grid.shape[0] - 1)

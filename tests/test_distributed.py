@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from recon.core import load_pipeline
-from recon.core.engine.checkpoint import load_model, read_checkpoint
-from recon.core.engine.loop import EpochOrder
+from recon.core.run.checkpoint import load_model, read_checkpoint
+from recon.core.run.loader import EpochOrder
 
 # No batch norm, no dropout and no random augmentation anywhere (each process draws its own), so
 # per-process batches of b are exactly the math of one batch of 2b: 16 train samples, 32 px views,
@@ -37,7 +37,7 @@ def _sets(*extra: str) -> list[str]:
 
 @pytest.fixture(scope="module")
 def lift_data(tmp_path_factory):
-    from recon.core.engine.datasets import ensure_dataset
+    from recon.core.run.datasets import ensure_dataset
 
     root = tmp_path_factory.mktemp("lift-data")
     return ensure_dataset(load_pipeline("recon_lift_cpu", TINY_LIFT), root, progress=False)
@@ -103,7 +103,7 @@ def test_nproc_refuses_nonsense(capsys):
 @pytest.mark.cuda
 @needs_cuda
 def test_float16_autocast_scales_the_gradients():
-    from recon.core.engine.device import autocast, grad_scaler
+    from recon.core.run.device import autocast, grad_scaler
 
     spec = load_pipeline("recon_lift_cpu", TINY_LIFT + ["train.device=cuda", "train.amp=true"]).train
     device = torch.device("cuda")
@@ -121,8 +121,8 @@ def test_float16_autocast_scales_the_gradients():
 @pytest.mark.cuda
 @needs_cuda
 def test_the_training_loader_pins_memory_on_cuda(lift_data):
-    from recon.core.engine.datasets import open_split
-    from recon.core.engine.loop import make_loader
+    from recon.core.run.datasets import open_split
+    from recon.core.run.loader import make_loader
 
     spec = load_pipeline("recon_lift_cpu", TINY_LIFT)
     loader = make_loader(open_split(spec, lift_data, "train"), 2, 0, shuffle=True, pin_memory=True)

@@ -53,8 +53,8 @@ def test_predictions_recompute_the_reported_iou(evaluated, tiny_data):
 
 
 def test_val_threshold_is_chosen_on_val_not_test(tiny_run, tiny_data, monkeypatch):
-    from recon.core.engine.checkpoint import load_model
-    from recon.core.engine.device import pick_device
+    from recon.core.run.checkpoint import load_model
+    from recon.core.run.device import pick_device
 
     spec, model, payload = load_model(tiny_run / "checkpoints" / "best.pt")
     opened = []
@@ -70,7 +70,7 @@ def test_val_threshold_is_chosen_on_val_not_test(tiny_run, tiny_data, monkeypatc
 
 
 def test_declared_threshold_is_used_as_is(tiny_run, tiny_data):
-    from recon.core.engine.checkpoint import load_model
+    from recon.core.run.checkpoint import load_model
 
     spec, model, payload = load_model(tiny_run / "checkpoints" / "best.pt")
     spec = spec.model_copy(update={"eval": spec.eval.model_copy(update={"threshold": 0.35})})
@@ -90,7 +90,7 @@ def test_evaluate_errors(tmp_path, tiny_run, capsys):
 
 
 def test_evaluate_with_symmetries_averages_the_turns(tiny_run, evaluated, tmp_path, monkeypatch):
-    from recon.core.engine import loop
+    from recon.core.run import predict as loop
 
     calls = []
     turned = loop.turned_probabilities

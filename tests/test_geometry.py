@@ -1,4 +1,4 @@
-"""The view geometry of CONVENTIONS.md."""
+"""The view geometry of docs/conventions.md."""
 
 import dataclasses
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from recon.core.geometry import (
+from recon.core.contracts.geometry import (
     VIEW_NAMES, ViewError, as_seen_from, camera_to_grid, check_views, extrude, grid_to_camera, interval_volume, project_mask,
     hull_intervals, opposite_view, ray_intervals, view_symmetries, visual_hull, world_to_image, voxel_centres,
 )

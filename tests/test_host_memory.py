@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-from recon.core.engine.host_memory import OPT_OUT, _glibc
+from recon.core.run.host_memory import OPT_OUT, _glibc
 
 pytestmark = pytest.mark.skipif(_glibc() is None or not hasattr(_glibc(), "mallinfo2"),
                                 reason="needs glibc 2.33+ (mallopt, malloc_trim, mallinfo2)")
@@ -22,7 +22,7 @@ pytestmark = pytest.mark.skipif(_glibc() is None or not hasattr(_glibc(), "malli
 # last, and the resident set before and after ``release``, with ``keep`` and ``release`` as asked.
 _PROBE = """
 import ctypes, json, sys, torch
-from recon.core.engine.host_memory import _glibc, keep_freed_memory, release_freed_memory
+from recon.core.run.host_memory import _glibc, keep_freed_memory, release_freed_memory
 class Info(ctypes.Structure):
     _fields_ = [(n, ctypes.c_size_t) for n in
                 "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()]

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from recon.core import DataError
-from recon.core.outputs import images
-from recon.core.outputs.images import ALPHA_BACKGROUND, fit_square, read_image
+from recon.core.data import images
+from recon.core.data.images import ALPHA_BACKGROUND, fit_square, read_image
 
 
 def write(path, array):

@@ -103,7 +103,7 @@ def test_shuffle_needs_a_doubling():
 def test_fast_layout_trains_batch_norm_on_a_contiguous_copy_to_the_same_results():
     # fast_layout's convolutions give channels-last outputs; its batch norms normalise contiguous
     # copies (PyTorch's CPU backward is far slower on channels-last) and hand channels-last on.
-    from recon.core.engine.device import fast_layout
+    from recon.core.run.device import fast_layout
 
     torch.manual_seed(0)
     plain = nn.Sequential(nn.Conv3d(2, 4, 3, padding=1), nn.BatchNorm3d(4), nn.ReLU(), nn.Conv3d(4, 1, 1))

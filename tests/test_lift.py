@@ -1,4 +1,4 @@
-"""The lifting fuser and its neighbours: geometry against CONVENTIONS.md, resampling, view sets,
+"""The lifting fuser and its neighbours: geometry against docs/conventions.md, resampling, view sets,
 and the unet2d / unet3d stages."""
 
 import numpy as np
@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from recon.core import BuildContext, FeatureSpec, PipelineError, Reconstructor, ShapeError, build_model, build_stage, load_pipeline
-from recon.core.geometry import (VIEW_NAMES, VIEWS, extrude, hull_intervals, interval_volume, lift, ray_intervals, sampling_grid,
+from recon.core.contracts.geometry import (VIEW_NAMES, VIEWS, extrude, hull_intervals, interval_volume, lift, ray_intervals, sampling_grid,
                                  visual_hull)
 from recon.core.model.functional import fold_children, unfold_children
 from recon.plugins.fusers.lift import _CARVED_AT_ZERO
@@ -48,7 +48,7 @@ def test_min_over_the_five_masks_is_the_visual_hull_exactly(resolution):
 
 
 def test_front_view_follows_the_conventions_formula():
-    # CONVENTIONS.md: at H = W = R the front mask is np.flipud(voxels.any(axis=1).T).
+    # docs/conventions.md: at H = W = R the front mask is np.flipud(voxels.any(axis=1).T).
     voxels = np.zeros((16, 16, 16), dtype=bool)
     voxels[2:5, 3:9, 10:15] = True
     front = np.flipud(voxels.any(axis=1).T)
@@ -522,7 +522,7 @@ def exchange_encoder(views=VIEW_NAMES, **params):
 
 def test_exchange_gives_each_view_what_the_views_see_along_its_rays():
     # One lit pixel of the left view's deepest map, at row 2 and column 5: the ray at height
-    # row 2 (Z) and Y = 7 - 5 (left's columns run along -Y), along X (CONVENTIONS.md's table).
+    # row 2 (Z) and Y = 7 - 5 (left's columns run along -Y), along X (docs/conventions.md's table).
     encoder = exchange_encoder()
     with torch.no_grad():
         encoder.exchange["project"].weight.zero_()
@@ -547,7 +547,7 @@ def test_exchange_gives_each_view_what_the_views_see_along_its_rays():
 def test_exchange_turns_with_the_views():
     # Under each turn of the cube that maps the five views onto themselves, the turned views'
     # rays see what the original's saw: the exchange of the turned maps is the turned exchange.
-    from recon.core.geometry import view_symmetries
+    from recon.core.contracts.geometry import view_symmetries
 
     encoder = exchange_encoder()
     deepest = torch.randn(1, 5, 8, 8, 8)

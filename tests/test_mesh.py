@@ -5,7 +5,7 @@ import struct
 import numpy as np
 import pytest
 
-from recon.core.errors import ReconError, ShapeError
+from recon.core.contracts.errors import ReconError, ShapeError
 from recon.core.outputs.mesh import (
     export_mesh,
     exposed_faces_mesh,

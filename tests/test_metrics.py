@@ -8,7 +8,7 @@ import torch
 from sklearn.metrics import classification_report
 from sklearn.metrics import confusion_matrix as sk_confusion_matrix
 
-from recon.core.errors import ShapeError
+from recon.core.contracts.errors import ShapeError
 from recon.core.evaluation.metrics import (
     MetricAccumulator,
     binarize,
@@ -20,7 +20,7 @@ from recon.core.evaluation.metrics import (
     pooled_iou,
     surface_scores,
 )
-from recon.core.evaluation.surface import exposed_faces, surface_points
+from recon.core.contracts.grids import exposed_faces, surface_points
 from recon.core.evaluation.thresholds import choose_threshold, threshold_sweep
 
 

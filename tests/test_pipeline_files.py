@@ -11,7 +11,7 @@ from recon.core.config.loader import dump_pipeline, load_pipeline_dict
 from recon.core.registry import get_registry
 from recon.core.cli import main
 from recon.core.config.jsonschema import pipeline_json_schema
-from recon.core.errors import PipelineError
+from recon.core.contracts.errors import PipelineError
 
 
 def run_cli(capsys, *argv):

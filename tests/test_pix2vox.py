@@ -6,8 +6,8 @@ import torch
 from torch import nn
 
 from recon.core import BuildContext, FeatureSpec, build_loss, build_model, build_stage, load_pipeline
-from recon.core.engine.device import fast_layout
-from recon.core.errors import PluginError
+from recon.core.run.device import fast_layout
+from recon.core.contracts.errors import PluginError
 
 VIEWS = ("front", "left", "right", "back", "top")
 NO_WEIGHTS = "model.encoder.params.weights=none"

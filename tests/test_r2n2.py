@@ -21,12 +21,12 @@ import pytest
 import torch
 
 from recon.core import DataError, PipelineError, build_model, load_pipeline
-from recon.core.data import collate_views, denormalize
+from recon.core import collate_views, denormalize
 from recon.core.data.pose import Pose
 from recon.core.data.render import random_appearance, shade, trace
 from recon.core.data.shapes import random_shape
 from recon.core.data.voxelize import voxelize_exact
-from recon.core.engine.datasets import dataset_root, ensure_dataset, open_split
+from recon.core.run.datasets import dataset_root, ensure_dataset, open_split
 from recon.core.outputs.binvox import read_binvox, write_binvox
 from recon.plugins.datasets.r2n2_shapenet import from_conventions, loading_rate, to_conventions
 

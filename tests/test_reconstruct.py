@@ -16,12 +16,13 @@ from recon.core.cli import main
 from recon.core.data import layout
 from recon.core.data.dataset import MultiViewDataset
 from recon.core.data.generator import Settings, generate_sample
-from recon.core.engine.checkpoint import save_checkpoint
+from recon.core.run.checkpoint import save_checkpoint
 from recon.core.evaluation.evaluate import evaluate
-from recon.core.geometry import VIEW_NAMES
+from recon.core.contracts.geometry import VIEW_NAMES
 from recon.core.outputs.binvox import read_binvox
-from recon.core.outputs.export import FORMATS, HTML_FILE, write_outputs
-from recon.core.reconstruct import ReconstructionPipeline, benchmark, samples_in, views_from_files
+from recon.core.reconstruct.export import FORMATS, HTML_FILE, write_outputs
+from recon.core.bench.reconstruction import benchmark
+from recon.core.reconstruct.pipeline import ReconstructionPipeline, samples_in, views_from_files
 
 TINY = [
     "data.image_size=32", "data.resolution=32", "model.decoder.params.resolution=32",

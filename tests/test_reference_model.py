@@ -5,7 +5,7 @@ import torch
 from torch import nn
 
 from recon.core import build_model, load_pipeline
-from recon.core.errors import PluginError, ShapeError
+from recon.core.contracts.errors import PluginError, ShapeError
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import torch
 
 from recon.core import build_model, get_registry, load_pipeline, reset_registry
 from recon.core.cli import main
-from recon.core.errors import PipelineError, PluginError
+from recon.core.contracts.errors import PipelineError, PluginError
 from recon.core.registry.registry import DISABLE_AUTOLOAD_ENV, STRICT_ENV
 
 BUILTINS = {

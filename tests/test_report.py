@@ -6,7 +6,7 @@ import json
 import math
 
 from recon.core.cli import main
-from recon.core.outputs.report import write_json
+from recon.core.evaluation.report import write_json
 
 from test_train_support import tiny_data, tiny_run  # noqa: F401 (fixtures)
 

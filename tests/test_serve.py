@@ -11,10 +11,10 @@ import uuid
 import pytest
 
 from recon.core.data import layout
-from recon.core.geometry import VIEW_NAMES
-from recon.core.outputs.export import OUTPUT_FILES
-from recon.core.reconstruct import ReconstructionPipeline
-from recon.core.serve import MAX_BODY_BYTES, make_server
+from recon.core.contracts.geometry import VIEW_NAMES
+from recon.core.reconstruct.export import OUTPUT_FILES
+from recon.core.reconstruct.pipeline import ReconstructionPipeline
+from recon.core.reconstruct.serve import MAX_BODY_BYTES, make_server
 from test_images import png_claiming
 from test_reconstruct import make_checkpoint, make_dataset
 

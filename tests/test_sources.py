@@ -7,8 +7,8 @@ import pytest
 
 from recon.core import DataError, PipelineError, get_registry, load_pipeline, reset_registry
 from recon.core.data.sources import DatasetSource, data_hash
-from recon.core.data.spec import DataSpec
-from recon.core.engine.datasets import dataset_root, ensure_dataset, open_split
+from recon.core.config.data import DataSpec
+from recon.core.run.datasets import dataset_root, ensure_dataset, open_split
 from test_registry import make_distribution
 from test_train_support import TINY, tiny_data  # noqa: F401 (fixture)
 

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from recon.core import BuildContext, FeatureSpec, build_stage, get_registry
-from recon.core.model.contracts import PER_VIEW
+from recon.core.contracts.features import PER_VIEW
 
 VIEWS = ("front", "left", "right", "back", "top")
 CTX = BuildContext(views=VIEWS, image_size=32, resolution=16)

@@ -9,7 +9,7 @@ import torch
 
 from recon.core import load_pipeline
 from recon.core.cli import main
-from recon.core.engine.checkpoint import read_checkpoint
+from recon.core.run.checkpoint import read_checkpoint
 from recon.core.engine.train import Interrupted, NonFiniteLoss, resume, start
 
 from test_train_support import TINY, tiny_data, tiny_run, tiny_spec  # noqa: F401 (fixtures)
@@ -147,7 +147,7 @@ def test_recon_run_does_the_whole_job(tmp_path, tiny_data, capsys):
 
 @pytest.mark.parametrize("native", [True, False])
 def test_cpu_bfloat16_auto_follows_what_the_cpu_computes_natively(monkeypatch, native):
-    from recon.core.engine import device as dev
+    from recon.core.run import device as dev
 
     monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: {"avx512_bf16": native, "amx_bf16": False})
     cpu = torch.device("cpu")

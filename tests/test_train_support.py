@@ -30,7 +30,7 @@ def tiny_spec(*extra: str):
 
 @pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory) -> Path:
-    from recon.core.engine.datasets import ensure_dataset
+    from recon.core.run.datasets import ensure_dataset
 
     root = tmp_path_factory.getbasetemp() / "recon-tiny-data"
     return ensure_dataset(tiny_spec(), root, progress=False)

@@ -7,7 +7,7 @@ import numpy as np
 import plotly.graph_objects as go
 import pytest
 
-from recon.core.evaluation.surface import exposed_faces
+from recon.core.contracts.grids import exposed_faces
 from recon.core.outputs.viewer import voxel_figure, voxel_trace, write_html
 
 

@@ -1,16 +1,16 @@
 """The visual_hull pipeline on generated data: the geometry's hull exactly, mirror views, and its
-IoU against a plain-numpy computation written from CONVENTIONS.md alone."""
+IoU against a plain-numpy computation written from docs/conventions.md alone."""
 
 import numpy as np
 import pytest
 import torch
 
 from recon.core import build_model, load_pipeline
-from recon.core.data.dataset import normalize
+from recon.core.contracts.images import normalize
 from recon.core.data.generator import Settings, generate_sample
-from recon.core.data.spec import SHAPE_KINDS
+from recon.core.config.data import SHAPE_KINDS
 from recon.core.evaluation.metrics import iou
-from recon.core.geometry import VIEW_NAMES, project_mask, visual_hull
+from recon.core.contracts.geometry import VIEW_NAMES, project_mask, visual_hull
 from recon.plugins.encoders.silhouette import segment
 
 R, SIZE, N = 32, 64, 8
@@ -65,7 +65,7 @@ def test_a_mirrored_view_adds_nothing(samples, left_out):
         np.testing.assert_array_equal(carve(model, s.masks, views), carve(model, s.masks), err_msg=s.id)
 
 
-# Pixel (row, col) of voxel (i, j, k) in each view, read off the table of CONVENTIONS.md.
+# Pixel (row, col) of voxel (i, j, k) in each view, read off the table of docs/conventions.md.
 PIXEL_OF = {
     "front": lambda i, j, k: (R - 1 - k, i),
     "back": lambda i, j, k: (R - 1 - k, R - 1 - i),
@@ -128,7 +128,7 @@ def test_turned_predictions_of_the_hull_are_the_hull(samples):
     # The hull commutes with every turn of the views, so averaging over the turns changes nothing;
     # a turn's views fed to the wrong cameras, or a grid turned back the wrong way, would.
     from recon.core.config.schema import TrainSpec
-    from recon.core.engine.loop import forward, turned_probabilities
+    from recon.core.run.predict import forward, turned_probabilities
 
     model, train = hull_model(R).eval(), TrainSpec(device="cpu")
     masks = torch.from_numpy(np.stack([[project_mask(s.voxels, v) for v in VIEW_NAMES] for s in samples[:3]])).float()

@@ -14,7 +14,7 @@ from typing import Any, Iterable, Optional, Sequence
 import yaml
 from pydantic import BaseModel, ValidationError
 
-from recon.core.errors import PipelineError, PluginError
+from recon.core.contracts.errors import PipelineError, PluginError
 from recon.core.registry import Registry, get_registry, suggest
 from recon.core.config.schema import PipelineSpec
 

@@ -8,13 +8,10 @@ from __future__ import annotations
 
 from typing import Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from recon.core.data.spec import DataSpec, StageSpec
-
-
-class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+from recon.core.config.data import DataSpec
+from recon.core.contracts.nodes import StageSpec, Strict
 
 
 class ModelSpec(Strict):

@@ -1,33 +1,25 @@
-"""Multi-view datasets: the synthetic generator, the on-disk layout, loading and augmentation.
+"""The data wing: the synthetic generator, the on-disk layout, loading, augmentation and checks. Internal:
+plugins and users reach its public names through :mod:`recon.core`.
 
-The torch-side names (``MultiViewDataset``, ``collate_views``, ...) load on first use, so the
-generator's worker processes start without importing torch.
+Names load on first use, so the generator's worker processes import only what they run.
 """
 
 from importlib import import_module
 
-from recon.core.data.spec import SHAPE_KINDS, AugmentSpec, DataSpec
-
 _LAZY = {
-    "generate_dataset": ".generator",
-    "generate_sample": ".generator",
-    "check_dataset": ".check",
-    "Problem": ".check",
-    "show_sample": ".show",
-    "MultiViewDataset": ".dataset",
-    "collate_views": ".dataset",
-    "normalize": ".dataset",
-    "denormalize": ".dataset",
-    "IMAGENET_MEAN": ".dataset",
-    "IMAGENET_STD": ".dataset",
-    "Augmenter": ".augment",
-    "bench_loader": ".bench",
+    "generate_dataset": "recon.core.data.generator",
+    "generate_sample": "recon.core.data.generator",
+    "check_dataset": "recon.core.data.check",
+    "Problem": "recon.core.data.check",
+    "MultiViewDataset": "recon.core.data.dataset",
+    "collate_views": "recon.core.data.dataset",
+    "Augmenter": "recon.core.data.augment",
 }
 
-__all__ = ["SHAPE_KINDS", "AugmentSpec", "DataSpec", *_LAZY]
+__all__ = list(_LAZY)
 
 
 def __getattr__(name):
     if name in _LAZY:
-        return getattr(import_module(_LAZY[name], __name__), name)
+        return getattr(import_module(_LAZY[name]), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

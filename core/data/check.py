@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from recon.core.errors import DataError
-from recon.core.geometry import VIEW_NAMES, ViewError, check_views, project_mask, resize_mask
+from recon.core.contracts.errors import DataError
+from recon.core.contracts.geometry import VIEW_NAMES, ViewError, check_views, project_mask, resize_mask
 from recon.core.data import layout
 from recon.core.data.split import SPLITS
 

@@ -1,6 +1,6 @@
-"""A torch Dataset over any folder in the layout of CONVENTIONS.md, and its collate function.
+"""A torch Dataset over any folder in the layout of docs/conventions.md, and its collate function.
 
-Only what CONVENTIONS.md promises is relied on: manifest.json's ``split`` (and ``views`` when
+Only what docs/conventions.md promises is relied on: manifest.json's ``split`` (and ``views`` when
 present) and the files of each sample; voxels may be bool or uint8; meta.json is optional.
 """
 
@@ -14,27 +14,12 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from recon.core.errors import DataError
-from recon.core.geometry import VIEW_NAMES, ViewError, check_views, view_symmetries
+from recon.core.contracts.errors import DataError
+from recon.core.contracts.images import normalize
+from recon.core.contracts.geometry import VIEW_NAMES, ViewError, check_views, view_symmetries
 from recon.core.data import layout
 from recon.core.data.augment import Augmenter
-from recon.core.data.spec import AugmentSpec
-
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
-_MEAN = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
-_STD = torch.tensor(IMAGENET_STD).view(3, 1, 1)
-
-
-def normalize(images: torch.Tensor) -> torch.Tensor:
-    """uint8 ``[..., 3, H, W]`` to float32 normalised with the ImageNet mean and std."""
-    return (images.float() / 255.0 - _MEAN) / _STD
-
-
-def denormalize(images: torch.Tensor) -> torch.Tensor:
-    """The inverse of :func:`normalize`, as float in [0, 1] ``[..., 3, H, W]``."""
-    return (images * _STD.to(images.device) + _MEAN.to(images.device)).clamp(0.0, 1.0)
-
+from recon.core.config.data import AugmentSpec
 
 class MultiViewDataset(Dataset):
     """Samples of one split of a dataset folder.

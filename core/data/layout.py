@@ -1,4 +1,4 @@
-"""A dataset on disk, exactly as CONVENTIONS.md "A sample on disk".
+"""A dataset on disk, exactly as docs/conventions.md "A sample on disk".
 
 Writing goes through a temporary folder renamed into place, so a sample folder either is
 complete or was left by another tool or an older crash (and is then rewritten). Reading raises
@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from recon.core.errors import DataError
+from recon.core.contracts.errors import DataError
 
 MANIFEST = "manifest.json"
 SAMPLES = "samples"
@@ -195,7 +195,7 @@ def read_manifest(root: Path) -> dict:
         manifest = json.loads(path.read_text())
     except FileNotFoundError as e:
         raise DataError(f"{path} is missing: {root} is not a dataset folder (expected manifest.json "
-                        f"and samples/<id>/ as in CONVENTIONS.md); generate one with `recon data generate`") from e
+                        f"and samples/<id>/ as in docs/conventions.md); generate one with `recon data generate`") from e
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise DataError(f"{path} is not valid JSON ({e})") from e
     if not isinstance(manifest, dict):

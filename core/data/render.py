@@ -1,4 +1,4 @@
-"""Orthographic rendering of the views of CONVENTIONS.md by sphere tracing a shape's SDF.
+"""Orthographic rendering of the views of docs/conventions.md by sphere tracing a shape's SDF.
 
 One ray per pixel centre, cast from the camera's face of the cube along the view's direction.
 The hit pixels are the mask; their colour is a solid texture of the local hit point (so a
@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from recon.core.geometry import VIEWS
+from recon.core.contracts.geometry import VIEWS
 from recon.core.data.pose import Pose
 from recon.core.data.shapes import Shape
-from recon.core.data.spec import BACKGROUND_KINDS as BACKGROUNDS
+from recon.core.config.data import BACKGROUND_KINDS as BACKGROUNDS
 PATTERNS: tuple[str, ...] = ("plain", "stripes", "checks", "bands")
 
 HIT_EPS = 1e-4  # local units: the object's largest side is about 1

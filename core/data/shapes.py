@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from recon.core.data.spec import SHAPE_KINDS
+from recon.core.config.data import SHAPE_KINDS
 
 
 @dataclass

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from recon.core.geometry import voxel_centres
+from recon.core.contracts.geometry import voxel_centres
 from recon.core.data.points import sample_surface
 from recon.core.data.pose import Pose
 from recon.core.data.shapes import Shape

@@ -26,20 +26,21 @@ import torch
 
 from recon.core.config.loader import dump_pipeline
 from recon.core.config.schema import PipelineSpec
-from recon.core.errors import CheckpointError, ReconError
+from recon.core.contracts.errors import CheckpointError, ReconError
 from recon.core.evaluation.evaluate import val_threshold
 from recon.core.evaluation.metrics import binarize, classification_scores, confusion_matrix
 from recon.core.evaluation.thresholds import ThresholdSweep, choose_threshold
 from recon.core.model.builder import build_loss, build_model
 from recon.core.engine import distributed
 from recon.core.engine.average import WeightAverage
-from recon.core.engine.checkpoint import (read_checkpoint, rng_state, save_checkpoint, set_rng_state, stored_pipeline,
+from recon.core.run.checkpoint import (read_checkpoint, rng_state, save_checkpoint, set_rng_state, stored_pipeline,
                          update_checkpoint, without_pretrained)
-from recon.core.engine.datasets import open_split
-from recon.core.engine.device import fast_layout, free_cached_memory, grad_scaler, make_optimizer, pick_device, precision_note
-from recon.core.engine.loop import forward, make_loader, predict, to_device
+from recon.core.run.datasets import open_split
+from recon.core.run.device import fast_layout, free_cached_memory, grad_scaler, make_optimizer, pick_device, precision_note
+from recon.core.run.loader import make_loader, to_device
+from recon.core.run.predict import forward, predict
 from recon.core.engine.progress import TrainingDisplay
-from recon.core.engine.run_folder import RunFolder
+from recon.core.run.run_folder import RunFolder
 
 
 class NonFiniteLoss(ReconError):
@@ -503,7 +504,7 @@ def start(spec: PipelineSpec, data_root: Path, out: Optional[str | Path] = None,
 def resume(run_dir: str | Path, data_root: Path | None = None, *, quiet: bool = False,
            callbacks: Sequence[Callback] = ()) -> Trainer:
     """A trainer that continues the run in ``run_dir`` from its ``last.pt``, as if never stopped."""
-    from recon.core.engine.datasets import dataset_root
+    from recon.core.run.datasets import dataset_root
 
     run = RunFolder.existing(run_dir, need="last")
     state = read_checkpoint(run.last)

@@ -1,4 +1,4 @@
-"""Evaluation of a trained model on one split: the standard metrics of CONVENTIONS.md (all from
+"""Evaluation of a trained model on one split: the standard metrics of docs/conventions.md (all from
 :mod:`.metrics`), after the post-processing chain and on the raw output, with the trivial
 predictors beside them.
 
@@ -18,10 +18,11 @@ import numpy as np
 import torch
 
 from recon.core.config.schema import PipelineSpec
-from recon.core.engine.datasets import open_split
-from recon.core.engine.loop import make_loader, predict
-from recon.core.errors import PipelineError
-from recon.core.geometry import ViewError, view_symmetries
+from recon.core.run.datasets import open_split
+from recon.core.run.loader import make_loader
+from recon.core.run.predict import predict
+from recon.core.contracts.errors import PipelineError
+from recon.core.contracts.geometry import ViewError, view_symmetries
 from recon.core.model.builder import PostprocChain, build_postproc
 from recon.core.evaluation.metrics import MetricAccumulator, binarize, classification_scores, confusion_matrix, iou
 from recon.core.evaluation.thresholds import ThresholdSweep, choose_threshold
@@ -223,11 +224,11 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
     """Evaluate a checkpoint and write its report (and predictions) into ``out``: by default the
     run folder the checkpoint belongs to, else the checkpoint's folder. ``symmetries`` overrides
     the stored pipeline's ``eval.symmetries``."""
-    from recon.core.engine.checkpoint import load_model, read_checkpoint
-    from recon.core.engine.datasets import dataset_root, ensure_dataset
-    from recon.core.engine.device import fast_layout, pick_device
-    from recon.core.engine.run_folder import RunFolder
-    from recon.core.outputs.report import write_html_report, write_json
+    from recon.core.run.checkpoint import load_model, read_checkpoint
+    from recon.core.run.datasets import dataset_root, ensure_dataset
+    from recon.core.run.device import fast_layout, pick_device
+    from recon.core.run.run_folder import RunFolder
+    from recon.core.evaluation.report import write_html_report, write_json
 
     checkpoint = Path(checkpoint)
     payload = read_checkpoint(checkpoint)

@@ -1,4 +1,4 @@
-"""The evaluation metrics of CONVENTIONS.md, each defined once.
+"""The evaluation metrics of docs/conventions.md, each defined once.
 
 Every function takes bool grids ``[R, R, R]`` or batches ``[N, R, R, R]`` indexed ``[x, y, z]``
 (numpy arrays, or torch tensors, which are converted). Probabilities are turned into occupancy
@@ -16,7 +16,7 @@ Definitions
   ground-truth voxels of the class), as scikit-learn's ``classification_report`` gives them.
   A ratio 0/0 is 0, as with scikit-learn's ``zero_division=0``; F1 is ``2TP / (2TP + FP + FN)``.
 - **Surface points**: the centres of the exposed faces of occupied voxels
-  (:mod:`recon.core.evaluation.surface`).
+  (:mod:`recon.core.contracts.grids`).
 - **Chamfer distance** between the surface points A (prediction) and B (ground truth), with
   Euclidean ``|a - b|``, in unit-cube units:
   ``CD_L1 = 0.5 * (mean_a min_b |a-b| + mean_b min_a |a-b|)`` (Occupancy Networks) and
@@ -40,8 +40,8 @@ from typing import Any, Hashable, Iterable, Optional, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
-from recon.core.errors import ShapeError
-from recon.core.evaluation.surface import face_centres_voxel_units
+from recon.core.contracts.errors import ShapeError
+from recon.core.contracts.grids import face_centres_voxel_units
 
 CLASSES: tuple[str, str] = ("empty", "occupied")
 

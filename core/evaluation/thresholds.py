@@ -1,7 +1,7 @@
 """Threshold sweeps: mean IoU of ``probs >= t`` for several ``t``, and the choice of ``t``.
 
 The threshold is chosen on the validation split and then fixed for the test split
-(CONVENTIONS.md); a sweep on the test split may be reported, never used to choose.
+(docs/conventions.md); a sweep on the test split may be reported, never used to choose.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from recon.core.errors import ShapeError
+from recon.core.contracts.errors import ShapeError
 from recon.core.evaluation.metrics import voxel_counts, iou_from_counts, as_occupancy, binarize, to_numpy
 
 DEFAULT_THRESHOLDS: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(2, 19))  # 0.1..0.9

@@ -7,30 +7,16 @@ fuser takes, and so on), so no variant needs a special case anywhere else.
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any, Mapping, Sequence, Union
+from typing import Sequence
 
 import numpy as np
 
-from recon.core.config.schema import PipelineSpec, StageSpec
-from recon.core.errors import PipelineError
-from recon.core.registry import get_registry
-from recon.core.model.contracts import describe_kind
+from recon.core.config.schema import PipelineSpec
+from recon.core.contracts.errors import PipelineError
+from recon.core.contracts.features import describe_kind
+from recon.core.contracts.stages import BuildContext, PostProcessor
 from recon.core.model.reconstructor import Reconstructor
-from recon.core.model.stages import BuildContext, PostProcessor, Stage
-
-SpecLike = Union[StageSpec, Mapping[str, Any]]
-
-
-def _as_dict(spec: SpecLike) -> dict[str, Any]:
-    return spec.model_dump() if isinstance(spec, StageSpec) else dict(spec)
-
-
-def build_stage(stage: str, spec: SpecLike, ctx: BuildContext) -> Stage:
-    """Build one stage plugin from ``{type, params}``, validating its params."""
-    spec = _as_dict(spec)
-    entry = get_registry()[stage].get(spec["type"])
-    params = entry.cls.Params.model_validate(spec.get("params") or {})
-    return entry.cls(params, ctx)
+from recon.core.registry import build_stage, get_registry
 
 
 def context(spec: PipelineSpec) -> BuildContext:

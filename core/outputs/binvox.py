@@ -1,6 +1,6 @@
 """Reading and writing ``.binvox`` voxel files, as the binvox tool writes them.
 
-Format (CONVENTIONS.md, "Binary voxel files")::
+Format (docs/conventions.md, "Binary voxel files")::
 
     #binvox 1
     dim D D D
@@ -25,7 +25,7 @@ from typing import Union
 
 import numpy as np
 
-from recon.core.errors import DataError, ShapeError
+from recon.core.contracts.errors import DataError, ShapeError
 
 PathLike = Union[str, Path]
 

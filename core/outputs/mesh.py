@@ -1,11 +1,11 @@
 """Triangle meshes of voxel grids, and their export as OBJ, PLY and STL.
 
-Two meshes of a grid, both in the world coordinates of CONVENTIONS.md (voxel ``(i, j, k)``
+Two meshes of a grid, both in the world coordinates of docs/conventions.md (voxel ``(i, j, k)``
 spans ``[i/R - 0.5, (i+1)/R - 0.5]`` along x, and so on) and both wound counter-clockwise seen
 from outside (normals point out, so the signed volume is positive):
 
 - :func:`exposed_faces_mesh`: the blocky surface, two triangles per exposed voxel face
-  (the faces of :mod:`recon.core.evaluation.surface`), with vertices welded on the grid's
+  (the faces of :mod:`recon.core.contracts.grids`), with vertices welded on the grid's
   corner lattice. It is closed and manifold wherever no two voxels touch only along an
   edge or at a corner (there an edge is shared by four triangles).
 - :func:`marching_cubes_mesh`: a smooth surface from ``skimage.measure.marching_cubes``.
@@ -18,8 +18,8 @@ from typing import Callable, Union
 
 import numpy as np
 
-from recon.core.errors import ReconError, ShapeError
-from recon.core.evaluation.surface import cubic_grid, exposed_faces
+from recon.core.contracts.errors import ReconError, ShapeError
+from recon.core.contracts.grids import cubic_grid, exposed_faces
 
 PathLike = Union[str, Path]
 

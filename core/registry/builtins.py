@@ -6,7 +6,7 @@ and implements the hooks of :mod:`recon.core.registry.hookspecs`.
 
 BUILTIN_PLUGINS: tuple[str, ...] = (
     "recon.core.config.builtin_pipelines",
-    "recon.core.data.sources",
+    "recon.plugins.datasets.conventions",
     "recon.plugins.datasets.r2n2_shapenet",
     "recon.plugins.encoders.resnet",
     "recon.plugins.encoders.timm_backbone",
@@ -19,7 +19,7 @@ BUILTIN_PLUGINS: tuple[str, ...] = (
     "recon.plugins.fusers.context_aware",
     "recon.plugins.decoders.conv3d",
     "recon.plugins.decoders.unet3d",
-    "recon.plugins.decoders.identity",
+    "recon.plugins.decoders.affine",
     "recon.plugins.decoders.refiner",
     "recon.plugins.losses.bce",
     "recon.plugins.losses.dice",

@@ -19,8 +19,8 @@ from typing import Iterable, Optional
 
 import pluggy
 
-from recon.core.errors import PluginError
-from recon.core.model.stages import STAGE_BASES, Stage
+from recon.core.contracts.errors import PluginError
+from recon.core.contracts.stages import STAGE_BASES, Stage
 from recon.core.registry import hookspecs
 from recon.core.registry.builtins import BUILTIN_PLUGINS
 
@@ -88,18 +88,28 @@ class StageRegistry:
         self.stage = stage
         self.base = base
         self._entries: dict[str, PluginEntry] = {}
+        self._aliases: dict[str, str] = {}  # a plugin's former name -> its name
 
     def add(self, entry: PluginEntry) -> None:
-        old = self._entries.get(entry.name)
-        if old is not None:
-            raise PluginError(
-                f"two {self.stage} plugins are named {entry.name!r}: {old.cls.__module__}.{old.cls.__qualname__} "
-                f"({old.source}) and {entry.cls.__module__}.{entry.cls.__qualname__} ({entry.source}); "
-                "uninstall one or rename it"
-            )
+        for name in (entry.name, *getattr(entry.cls, "aliases", ())):
+            old = self._entries.get(name) or self._entries.get(self._aliases.get(name, ""))
+            if old is not None:
+                raise PluginError(
+                    f"two {self.stage} plugins are named {name!r}: {old.cls.__module__}.{old.cls.__qualname__} "
+                    f"({old.source}) and {entry.cls.__module__}.{entry.cls.__qualname__} ({entry.source}); "
+                    "uninstall one or rename it"
+                )
         self._entries[entry.name] = entry
+        for alias in getattr(entry.cls, "aliases", ()):
+            self._aliases[alias] = entry.name
 
     def get(self, name: str, where: str = "") -> PluginEntry:
+        if name in self._aliases:
+            new = self._aliases[name]
+            warnings.warn(f"{self.stage} {name!r}" + (f" at {where}" if where else "") + f" is now called {new!r}; "
+                          "the old name still works and will be removed in a later release", FutureWarning,
+                          stacklevel=2)
+            name = new
         try:
             return self._entries[name]
         except KeyError:

@@ -22,7 +22,7 @@ evaluation) are the taxonomy names.
 
 Voxels: ShapeNet's models are y-up, and binvox keeps a model's axes, so :func:`read_binvox` (as
 binvox-rw-py's ``read_as_3d_array``, which 3D-R2N2 and Pix2Vox use) gives R2N2's grids as
-``[x, y (up), z]`` of the model. recon's world is z-up (CONVENTIONS.md); we turn the model as
+``[x, y (up), z]`` of the model. recon's world is z-up (docs/conventions.md); we turn the model as
 Blender's OBJ importer does with its defaults (forward -Z, up Y), the frame in which 3D-R2N2's
 renderer placed its cameras (at ``d * (cos az cos el, sin az cos el, sin el)``, looking at the
 origin): ``X = x, Y = -z, Z = y``. That is a rotation (determinant +1), never a mirror; on the grid
@@ -45,10 +45,8 @@ import torch
 from pydantic import Field, field_validator
 from torch.utils.data import Dataset
 
-from recon.core import DataError, Params, PipelineError, hookimpl
-from recon.core.data import Augmenter, normalize
-from recon.core.data.sources import DATASETS_DIR, DatasetSource
-from recon.core.outputs.binvox import read_binvox
+from recon.core import (Augmenter, DATASETS_DIR, DataError, DatasetSource, Params, PipelineError, hookimpl, normalize,
+                        read_binvox)
 
 VIEW_PREFIX = "r2n2"
 SPLITS = ("train", "val", "test")

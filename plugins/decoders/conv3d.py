@@ -10,8 +10,8 @@ import torch
 from pydantic import Field
 from torch import nn
 
-from recon.core import BuildContext, Conv3d, Decoder, Params, PipelineError, UpsamplingSequential, hookimpl
-from recon.core.model.functional import unfold_children
+from recon.core import (BuildContext, Conv3d, Decoder, Params, PipelineError, UpsamplingSequential, hookimpl,
+                        unfold_children)
 
 
 class Conv3dParams(Params):

@@ -13,8 +13,7 @@ import torch
 from pydantic import Field
 from torch import nn
 
-from recon.core import BuildContext, Conv3d, Decoder, Params, PipelineError, hookimpl
-from recon.core.model.functional import unfold_children, upsampled
+from recon.core import BuildContext, Conv3d, Decoder, Params, PipelineError, hookimpl, unfold_children, upsampled
 
 
 class UNet3dParams(Params):

@@ -18,8 +18,8 @@ import torchvision
 from pydantic import Field
 from torch import nn
 
-from recon.core import BuildContext, CheckpointError, Encoder, FeatureSpec, Params, hookimpl
-from recon.core.model.weights import load_into, torchvision_weights
+from recon.core import (BuildContext, CheckpointError, Encoder, FeatureSpec, Params, hookimpl, load_into,
+                        torchvision_weights)
 
 _VGG_LAYERS = 27  # vgg16_bn.features[:27]: through conv4_1's ReLU, 512 channels at 1/8 of the input
 _PAPER_SIZE = 224  # the head's unpadded convolutions and pools are sized for this input

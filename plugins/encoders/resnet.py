@@ -9,8 +9,7 @@ import torchvision
 from pydantic import Field
 from torch import nn
 
-from recon.core import BuildContext, Encoder, FeatureSpec, Params, hookimpl
-from recon.core.model.weights import load_into, torchvision_weights
+from recon.core import BuildContext, Encoder, FeatureSpec, Params, hookimpl, load_into, torchvision_weights
 
 _WIDTH = {"resnet18": 512, "resnet34": 512, "resnet50": 2048, "resnet101": 2048}
 

@@ -1,6 +1,6 @@
 """The views' silhouettes as one-channel maps: the non-learned input of a visual hull.
 
-The maps are resampled to the grid as ``recon.core.geometry.visual_hull`` resamples masks (a
+The maps are resampled to the grid as ``recon.core.contracts.geometry.visual_hull`` resamples masks (a
 pixel is object where more than half of its area is), so lifting them at that grid and taking
 the minimum over views is that hull exactly.
 """
@@ -13,9 +13,7 @@ import numpy as np
 import torch
 from pydantic import Field
 
-from recon.core import BuildContext, Encoder, FeatureSpec, Params, hookimpl
-from recon.core.data.dataset import denormalize
-from recon.core.geometry import resize_mask
+from recon.core import BuildContext, Encoder, FeatureSpec, Params, denormalize, hookimpl, resize_mask
 
 
 class SilhouetteParams(Params):

@@ -13,8 +13,8 @@ import torch.nn.functional as F
 from pydantic import Field, model_validator
 from torch import nn
 
-from recon.core import BuildContext, Encoder, FeatureSpec, Params, PipelineError, ShapeError, hookimpl
-from recon.core.geometry import grid_to_camera, lift, no_camera_message, without_camera
+from recon.core import (BuildContext, Encoder, FeatureSpec, Params, PipelineError, ShapeError, grid_to_camera,
+                        hookimpl, lift, no_camera_message, without_camera)
 
 
 class UNet2dParams(Params):

@@ -12,7 +12,7 @@ where its rays leave the object either; with ``exits: opposite`` a view whose op
 given (front and back, left and right) reads its exits off that view's entries, the same rays
 from the side that sees that surface, and predicts its own only where no view looks back.
 
-Each voxel samples each view's map where its centre projects (``recon.core.geometry.lift``), so
+Each voxel samples each view's map where its centre projects (``recon.core.contracts.geometry.lift``), so
 the map and the grid may have any sizes, and the only geometry is the geometry module's: a
 perspective camera changes nothing here.
 """
@@ -26,10 +26,9 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import nn
 
-from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, PipelineError, ShapeError, hookimpl
-from recon.core.geometry import (as_seen_from, hull_intervals, interval_volume, lift, no_camera_message, opposite_view,
-                                 ray_intervals, resample_maps, without_camera)
-from recon.core.model.functional import fold_children
+from recon.core import (BuildContext, Conv3d, FeatureSpec, Fuser, FusionOutput, Params, PipelineError, ShapeError,
+                        as_seen_from, fold_children, hookimpl, hull_intervals, interval_volume, lift,
+                        no_camera_message, opposite_view, ray_intervals, resample_maps, without_camera)
 
 Statistic = Literal["mean", "max", "min", "attention", "pairs", "views"]
 _PER_VIEW = ("pairs", "views")  # statistics with channels of their own for each view (pair)

@@ -5,8 +5,7 @@ from __future__ import annotations
 import torch
 from pydantic import Field
 
-from recon.core import BuildContext, Loss, Params, hookimpl
-from recon.core.model.functional import soft_overlap
+from recon.core import BuildContext, Loss, Params, hookimpl, soft_overlap
 
 
 class IoUParams(Params):

@@ -30,6 +30,6 @@ model:
     params: {resolution: 32, hidden: 2048, base: 8, channels: [32, 16, 8, 4], batch_norm: true}
 eval:
   # Pix2Vox's thresholds. Pix2Vox reports the best of them on the test split; recon picks one on
-  # val (CONVENTIONS.md) and reports the test sweep beside it (`sweep.raw` is Pix2Vox's reading).
+  # val (docs/conventions.md) and reports the test sweep beside it (`sweep.raw` is Pix2Vox's reading).
   threshold: val
   sweep: [0.2, 0.3, 0.4, 0.5]

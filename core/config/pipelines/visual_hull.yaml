@@ -11,7 +11,7 @@ model:
     type: lift
     params: {fusion: [min], sampling: nearest}
   decoder:
-    type: identity
+    type: affine
     params: {level: 0.5}
 loss:
   type: bce

@@ -12,79 +12,25 @@ size, two workers) set beside the training step's. Peak memory is per phase: the
 
 from __future__ import annotations
 
-import argparse
-import json
-import resource
 import statistics
 import tempfile
 import time
-from contextlib import contextmanager, nullcontext
-from pathlib import Path
-from typing import Any, Callable, Iterator
+from contextlib import nullcontext
+from typing import Any, Callable
 
 import torch
 
 from recon.core.config.loader import load_pipeline
-from recon.core.errors import PipelineError
-from recon.core.engine.device import fast_layout, make_optimizer, pick_device
-from recon.core.engine.host_memory import release_freed_memory
-from recon.core.engine.loop import probabilities
+from recon.core.contracts.errors import PipelineError
+from recon.core.run.device import fast_layout, make_optimizer, pick_device
+from recon.core.run.predict import probabilities
 from recon.core.evaluation.evaluate import turns
 from recon.core.model.builder import build_loss, build_model, build_postproc
 from recon.core.model.inference import optimise_for_inference
+from recon.core.bench.timing import peak_memory, wall_seconds
 
 # Samples in the generated dataset that the loader is timed on: a few batches after warm-up.
 DATA_SAMPLES = 48
-
-
-def wall_seconds(fn: Callable[[], Any], repeats: int, warmup: int = 2, device: torch.device | None = None,
-                 reduce: Callable[[list[float]], float] = statistics.median) -> float:
-    """Wall time of ``fn`` over ``repeats`` calls after ``warmup``: the median by default; the
-    minimum (``reduce=min``) is the figure least disturbed on a shared machine."""
-    def once():
-        fn()
-        if device is not None and device.type == "cuda":  # launches are asynchronous
-            torch.cuda.synchronize(device)
-
-    for _ in range(warmup):
-        once()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        once()
-        times.append(time.perf_counter() - start)
-    return reduce(times)
-
-
-def peak_rss_mib() -> float:
-    """The process's peak resident set since it began (or since :func:`peak_memory` reset it)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
-@contextmanager
-def peak_memory(device: torch.device) -> Iterator[dict[str, float]]:
-    """``{"mib": peak}`` of the block: the allocator's on CUDA, the resident set's on the CPU.
-
-    On the CPU the peak is reset first (``/proc/self/clear_refs``, Linux), so training is not
-    billed for inference's peak; where that is refused, the figure is the process's peak so far.
-    """
-    out: dict[str, float] = {}
-    if device.type == "cuda":
-        torch.cuda.reset_peak_memory_stats(device)
-    else:
-        release_freed_memory()  # else the resident set starts at what the last phase kept
-        try:
-            Path("/proc/self/clear_refs").write_text("5")
-        except OSError:
-            pass
-    yield out
-    out["mib"] = torch.cuda.max_memory_allocated(device) / 2**20 if device.type == "cuda" else peak_rss_mib()
 
 
 def _scramble_batchnorm(module: torch.nn.Module) -> None:
@@ -299,8 +245,8 @@ def _bench_training(spec, model, images, masks, autocast, repeats, device) -> di
 
 def _bench_data(spec, train_samples_s: float | None) -> dict[str, Any]:
     """Generation and loading of a small dataset at the pipeline's sizes, in a temporary folder."""
-    from recon.core.data import generate_dataset
-    from recon.core.data.bench import bench_loader
+    from recon.core.bench.loader import bench_loader
+    from recon.core.data.generator import generate_dataset
 
     with tempfile.TemporaryDirectory(prefix="recon-bench-") as tmp:
         start = time.perf_counter()
@@ -314,7 +260,7 @@ def _bench_data(spec, train_samples_s: float | None) -> dict[str, Any]:
     return out
 
 
-def _print_table(result: dict[str, Any]) -> None:
+def print_table(result: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -366,43 +312,3 @@ def _print_table(result: dict[str, Any]) -> None:
     for row in rows:
         table.add_row(*row)
     Console().print(table)
-
-
-def run_bench(args: argparse.Namespace) -> int:
-    if args.threads:
-        # On a loaded machine fewer threads than cores can be many times faster: OpenMP's
-        # barriers wait for every thread, and a descheduled one stalls them all.
-        torch.set_num_threads(args.threads)
-    result = bench(args.pipeline, args.overrides, repeats=args.repeats, batch=args.batch,
-                   bfloat16=args.bfloat16, float16=args.float16, train=not args.no_train, device=args.device,
-                   optimise=not args.eager, compile=args.compile, data=not args.no_data, against=args.against)
-    if args.json:
-        print(json.dumps(result, indent=2))
-    else:
-        _print_table(result)
-    return 0
-
-
-def register(sub) -> None:
-    from recon.core.cli import add_set_arg
-
-    p = sub.add_parser("bench", help="time a pipeline against its bare encoder, in one process")
-    p.add_argument("--pipeline", default="enhanced_pix2vox")
-    add_set_arg(p)
-    p.add_argument("--repeats", type=int, default=7)
-    p.add_argument("--batch", type=int, default=8)
-    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto")
-    p.add_argument("--threads", type=int, help="CPU threads (torch.set_num_threads); default: torch's")
-    precision = p.add_mutually_exclusive_group()
-    precision.add_argument("--bfloat16", action="store_true", help="bfloat16 autocast (the CPU's mixed precision)")
-    precision.add_argument("--float16", action="store_true", help="float16 autocast (CUDA's mixed precision)")
-    p.add_argument("--eager", action="store_true",
-                   help="time inference on the model as trained, without the batch-norm folding and "
-                        "channels-last layout that `recon reconstruct` applies")
-    p.add_argument("--compile", action="store_true", help="torch.compile the model for inference")
-    p.add_argument("--against", metavar="PIPELINE",
-                   help="also time another pipeline's model on the same sample (e.g. pix2vox_a), prepared alike")
-    p.add_argument("--no-train", action="store_true", help="skip the training-step figures")
-    p.add_argument("--no-data", action="store_true", help="skip dataset generation and loader figures")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(func=run_bench)

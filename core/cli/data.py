@@ -5,14 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from recon.core.errors import DataError
-from recon.core.data.spec import SHAPE_KINDS
-
-console = Console()
+from recon.core.cli.common import console
+from recon.core.config.data import SHAPE_KINDS
+from recon.core.contracts.errors import DataError
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -42,7 +40,7 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _show(args: argparse.Namespace) -> int:
-    from recon.core.data.show import show_sample
+    from recon.core.evaluation.sample_page import show_sample
 
     sid = args.id.zfill(6) if args.id.isdigit() else args.id
     if not (Path(args.dir) / "samples" / sid).is_dir():

@@ -22,11 +22,11 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Optional, Union
 
-from recon.core.errors import ReconError
-from recon.core.geometry import VIEW_NAMES
-from recon.core.outputs.export import HTML_FILE, OUTPUT_FILES, write_outputs
-from recon.core.outputs.images import read_image
-from recon.core.reconstruct import ReconstructionPipeline
+from recon.core.contracts.errors import ReconError
+from recon.core.contracts.geometry import VIEW_NAMES
+from recon.core.reconstruct.export import HTML_FILE, OUTPUT_FILES, write_outputs
+from recon.core.data.images import read_image
+from recon.core.reconstruct.pipeline import ReconstructionPipeline
 
 MAX_FILE_BYTES = 10 * 1024 * 1024
 MAX_FILES = len(VIEW_NAMES)

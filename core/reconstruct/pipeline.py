@@ -11,26 +11,22 @@ chain and the threshold chosen on validation, so a reconstruction is binarised e
 
 from __future__ import annotations
 
-import argparse
-import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
+from typing import Iterable, Iterator, Mapping, Optional, Sequence, Union
 
 import numpy as np
 import torch
 
-from recon.core.bench import wall_seconds
 from recon.core.data import layout
-from recon.core.engine.checkpoint import load_model, read_checkpoint
-from recon.core.engine.loop import probabilities
-from recon.core.errors import DataError, ShapeError
-from recon.core.geometry import VIEW_NAMES
+from recon.core.run.checkpoint import load_model, read_checkpoint
+from recon.core.run.predict import probabilities
+from recon.core.contracts.errors import DataError, ShapeError
+from recon.core.contracts.geometry import VIEW_NAMES
 from recon.core.model.builder import build_postproc
 from recon.core.model.inference import optimise_for_inference
-from recon.core.data.dataset import normalize
-from recon.core.outputs.images import Aspect, ImageSource, LoadedImage, fit_square, read_image
+from recon.core.contracts.images import normalize
+from recon.core.data.images import Aspect, ImageSource, LoadedImage, fit_square, read_image
 
 ViewSource = Union[ImageSource, LoadedImage]
 ViewsLike = Union[Mapping[str, ViewSource], Sequence[ViewSource]]
@@ -248,92 +244,3 @@ def samples_in(root: Union[str, Path]) -> list[tuple[str, dict[str, Path]]]:
             "extension) in it, in its subfolders, or in samples/<id>/ as in a dataset"
         )
     return samples
-
-
-# The benchmark ---------------------------------------------------------------------------------
-
-def _timed(fn: Callable[[], object], repeats: int) -> float:
-    return wall_seconds(fn, repeats, warmup=1, reduce=min)
-
-
-def _synthetic_sample(pipe: ReconstructionPipeline, folder: Path) -> dict[str, Path]:
-    from recon.core.data.generator import Settings, generate_sample
-
-    spec = pipe.spec.data
-    settings = Settings(spec.seed, spec.resolution, spec.image_size, pipe.trained_views, tuple(spec.kinds),
-                        spec.pose, 16, "exact")
-    sample = generate_sample(settings, 0)
-    layout.write_sample(folder, sample)
-    return views_in_folder(folder / layout.SAMPLES / sample.id)
-
-
-BENCH_FORMATS = ("npy", "binvox", "obj", "html")
-
-
-def benchmark(checkpoint: Union[str, Path], views_dir: Optional[Path] = None, repeats: int = 5,
-              batch: int = 8, formats: Sequence[str] = BENCH_FORMATS) -> dict[str, float]:
-    """End-to-end time of one 5-view sample (decode, preprocess, model, post-process, write)
-    against the bare encoder on the same tensors, and batch throughput; all in this process."""
-    from recon.core.outputs.export import write_outputs
-
-    pipe = ReconstructionPipeline.from_checkpoint(checkpoint)
-    with tempfile.TemporaryDirectory(prefix="recon-bench-") as tmp:
-        views = samples_in(views_dir)[0][1] if views_dir else _synthetic_sample(pipe, Path(tmp) / "data")
-        out = Path(tmp) / "out"
-        prepared = pipe.prepare(views)
-        images = prepared.tensor[None]
-
-        def end_to_end():
-            write_outputs(pipe.reconstruct(views), out, formats)
-
-        def encoder():
-            with torch.inference_mode():
-                pipe.model.encoder.encode(images, prepared.views)
-
-        def model_only():
-            pipe.run(images, prepared.views)
-
-        stacked = torch.stack([prepared.tensor] * batch)
-        figures = {
-            "end_to_end_s": _timed(end_to_end, repeats),
-            "reconstruct_s": _timed(lambda: pipe.reconstruct(views), repeats),
-            "model_and_postproc_s": _timed(model_only, repeats),
-            "encoder_s": _timed(encoder, repeats),
-            "batch_per_sample_s": _timed(lambda: pipe.run(stacked, prepared.views), repeats) / batch,
-        }
-        many = [(f"s{i}", views) for i in range(batch)]
-        figures["batch_pipeline_per_sample_s"] = _timed(lambda: list(pipe.reconstruct_many(many, batch)), repeats) / batch
-    return figures
-
-
-def _print_benchmark(figures: dict[str, float], checkpoint, batch: int, formats: Sequence[str]) -> None:
-    enc = figures["encoder_s"]
-    print(f"checkpoint {checkpoint}, torch threads {torch.get_num_threads()}, batch {batch}, writing {','.join(formats)}")
-    rows = [
-        ("end to end, one sample (decode, preprocess, model, postproc, write)", figures["end_to_end_s"]),
-        ("  of which reconstruct() without writing", figures["reconstruct_s"]),
-        ("model + postproc, one sample", figures["model_and_postproc_s"]),
-        ("bare encoder, same 5 images", enc),
-        (f"model + postproc per sample, batch of {batch}", figures["batch_per_sample_s"]),
-        (f"reconstruct_many per sample, batch of {batch} (no writing)", figures["batch_pipeline_per_sample_s"]),
-    ]
-    for label, seconds in rows:
-        print(f"  {label:<72} {seconds * 1e3:9.1f} ms   {seconds / enc:6.2f} x encoder")
-    print(f"  batch throughput: {1.0 / figures['batch_pipeline_per_sample_s']:.1f} samples/s "
-          f"(one at a time: {1.0 / figures['end_to_end_s']:.1f} samples/s end to end)")
-
-
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m recon.core.reconstruct", description="benchmark reconstruction")
-    parser.add_argument("--bench", metavar="CKPT", required=True, help="checkpoint to benchmark")
-    parser.add_argument("--views-dir", type=Path, help="a sample folder (default: one synthetic sample)")
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--batch", type=int, default=8)
-    args = parser.parse_args(argv)
-    figures = benchmark(args.bench, args.views_dir, args.repeats, args.batch)
-    _print_benchmark(figures, args.bench, args.batch, BENCH_FORMATS)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

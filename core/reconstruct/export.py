@@ -3,7 +3,7 @@
 One folder per sample; the file names are fixed (the server serves only these names):
 
 - ``npy``: ``voxels.npy`` (bool ``[R, R, R]``, ``[x, y, z]``) and ``probabilities.npy`` (float32)
-- ``binvox``: ``model.binvox``, placed on the unit cube ``[-0.5, 0.5]^3`` of CONVENTIONS.md
+- ``binvox``: ``model.binvox``, placed on the unit cube ``[-0.5, 0.5]^3`` of docs/conventions.md
 - ``obj``, ``ply``, ``stl``: ``model.<ext>``, the blocky exposed-faces mesh or a smooth
   marching-cubes mesh of the same occupancy (so every format shows the same object)
 - ``html``: ``voxel_reconstruction.html``, the input views beside the interactive 3D grid
@@ -22,13 +22,13 @@ from typing import TYPE_CHECKING, Literal, Sequence
 import cv2
 import numpy as np
 
-from recon.core.errors import DataError
+from recon.core.contracts.errors import DataError
 from recon.core.outputs.binvox import write_binvox
 from recon.core.outputs.mesh import exposed_faces_mesh, export_mesh, marching_cubes_mesh
 from recon.core.outputs.viewer import voxel_figure, write_html
 
 if TYPE_CHECKING:
-    from recon.core.reconstruct import Reconstruction
+    from recon.core.reconstruct.pipeline import Reconstruction
 
 FORMATS: tuple[str, ...] = ("npy", "binvox", "obj", "ply", "stl", "html")
 MESH_FORMATS = ("obj", "ply", "stl")

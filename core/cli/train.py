@@ -1,4 +1,4 @@
-"""``recon run``, ``recon train``, ``recon evaluate`` and ``recon compare``."""
+"""``recon run`` and ``recon train``: a pipeline trained into a run folder (and, for run, evaluated)."""
 
 from __future__ import annotations
 
@@ -6,12 +6,9 @@ import argparse
 import time
 from pathlib import Path
 
-from rich.console import Console
-
-from recon.core.cli import add_pipeline_args
-from recon.core.errors import PipelineError, ReconError
-
-console = Console(stderr=True, highlight=False, soft_wrap=True)
+from recon.core.cli.common import add_pipeline_args, print_evaluation
+from recon.core.cli.common import err_console as console
+from recon.core.contracts.errors import PipelineError, ReconError
 
 
 def _training_args(p: argparse.ArgumentParser) -> None:
@@ -50,7 +47,7 @@ def _check_stages(spec) -> None:
     import torch
 
     from recon.core.model.builder import build_loss, build_model, build_postproc
-    from recon.core.engine.checkpoint import without_pretrained
+    from recon.core.run.checkpoint import without_pretrained
 
     build_loss(spec)
     build_postproc(spec)
@@ -65,7 +62,7 @@ def _check_stages(spec) -> None:
 
 def _dataset(spec, args: argparse.Namespace) -> Path:
     from recon.core.engine import distributed
-    from recon.core.engine.datasets import dataset_root, ensure_dataset
+    from recon.core.run.datasets import dataset_root, ensure_dataset
 
     root = dataset_root(spec, args.data)
     return distributed.main_first(lambda: ensure_dataset(spec, root, progress=not args.quiet),
@@ -121,20 +118,6 @@ def _train(args: argparse.Namespace):
     return trainer, result
 
 
-def _print_evaluation(written, quiet: bool) -> None:
-    if quiet:
-        return
-    r = written.report
-    m, raw, trivial = r["metrics"], r["raw"], r["trivial"]
-    console.print(
-        f"{r['split']} IoU {m['iou']:.4f} (raw {raw['iou']:.4f}) at threshold {r['threshold']:.3g} on {r['samples']} samples; "
-        f"all-empty predictor {trivial['all_empty']['iou']:.4f}, all-full predictor {trivial['all_full']['iou']:.4f}\n"
-        f"voxel accuracy {m['voxel_accuracy']:.4f}, F-Score@1% {m['fscore_1pct']:.4f}, "
-        f"Chamfer L1 {m['chamfer_l1']:.4f} (unit cube)\n"
-        f"report: {written.json} and {written.html}" + (f"; predictions: {written.predictions}" if written.predictions else "")
-    )
-
-
 def cmd_train(args: argparse.Namespace) -> int:
     if args.nproc != 1:
         return _launch(args)
@@ -153,34 +136,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 0
     written = evaluate_checkpoint(result.run.best, data=trainer.data_root, save_predictions=args.save_predictions,
                                   quiet=args.quiet)
-    _print_evaluation(written, args.quiet)
+    print_evaluation(written, args.quiet)
     if not args.quiet:
         console.print(f"done in {time.perf_counter() - start:.0f} s")
-    return 0
-
-
-def cmd_evaluate(args: argparse.Namespace) -> int:
-    from recon.core.evaluation.evaluate import evaluate_checkpoint
-    from recon.core.engine.run_folder import RunFolder
-
-    if (args.run is None) == (args.checkpoint is None):
-        raise PipelineError("give exactly one of --run RUN or --checkpoint CKPT")
-    checkpoint = RunFolder.existing(args.run, need="best").best if args.run is not None else args.checkpoint
-    written = evaluate_checkpoint(checkpoint, data=args.data, split=args.split, out=args.out,
-                                  save_predictions=args.save_predictions, quiet=args.quiet, symmetries=args.symmetries)
-    _print_evaluation(written, args.quiet)
-    return 0
-
-
-def cmd_compare(args: argparse.Namespace) -> int:
-    from recon.core.evaluation.compare import compare, render
-
-    text = render(compare(args.runs), args.format)
-    if args.out:
-        args.out.write_text(text)
-        console.print(f"wrote {args.out}")
-    else:
-        print(text, end="")
     return 0
 
 
@@ -193,22 +151,3 @@ def register(sub) -> None:
     p = sub.add_parser("train", help="train a pipeline into a run folder (or --resume one)")
     _training_args(p)
     p.set_defaults(func=cmd_train)
-
-    p = sub.add_parser("evaluate", help="the standard metrics of a trained model on a split, with report.json/html")
-    p.add_argument("--run", type=Path, help="a run folder (its checkpoints/best.pt)")
-    p.add_argument("--checkpoint", type=Path, help="a checkpoint file")
-    p.add_argument("--data", type=Path, help="dataset folder; default: the one the model was trained on")
-    p.add_argument("--split", choices=["train", "val", "test"], help="default: the pipeline's eval.split (test)")
-    p.add_argument("--out", type=Path, help="folder for the report; default: the run folder")
-    p.add_argument("--save-predictions", action="store_true", help="also write predictions.npz")
-    p.add_argument("--symmetries", action=argparse.BooleanOptionalAction, default=None,
-                   help="average each prediction over the views' symmetries (eval.symmetries); default: as the "
-                        "pipeline says")
-    p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=cmd_evaluate)
-
-    p = sub.add_parser("compare", help="one table of the standard metrics across runs")
-    p.add_argument("runs", nargs="+", type=Path, metavar="RUN", help="run folders or report.json files")
-    p.add_argument("--format", choices=["terminal", "markdown", "csv"], default="terminal")
-    p.add_argument("--out", type=Path, help="write the table to this file")
-    p.set_defaults(func=cmd_compare)

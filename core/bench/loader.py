@@ -1,8 +1,7 @@
-"""Loader throughput, for comparison with the training step: ``python -m recon.core.data.bench DIR``."""
+"""Loader throughput, set beside the training step's."""
 
 from __future__ import annotations
 
-import argparse
 import time
 
 from torch.utils.data import DataLoader
@@ -20,18 +19,3 @@ def bench_loader(root, batch_size: int = 8, workers: int = 2, split: str = "trai
     for _, batch in zip(range(batches), it):
         count += len(batch["ids"])
     return count / (time.perf_counter() - start)
-
-
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("dir")
-    parser.add_argument("--batch-size", type=int, default=8)
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--batches", type=int, default=50)
-    args = parser.parse_args(argv)
-    rate = bench_loader(args.dir, args.batch_size, args.workers, batches=args.batches)
-    print(f"loader: {rate:.1f} samples/s (batch {args.batch_size}, {args.workers} workers)")
-
-
-if __name__ == "__main__":
-    main()

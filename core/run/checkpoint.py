@@ -20,7 +20,7 @@ import torch
 
 from recon.core.config.loader import load_pipeline_dict
 from recon.core.config.schema import PipelineSpec
-from recon.core.errors import CheckpointError, ReconError
+from recon.core.contracts.errors import CheckpointError, ReconError
 from recon.core.model.builder import build_model
 from recon.core.model.reconstructor import Reconstructor
 from recon.core.registry import get_registry

@@ -1,31 +1,17 @@
-"""The pipeline file's `data` section."""
+"""The pipeline file's ``data`` section: where the samples come from and how they look."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any, Literal, Optional
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, field_validator
 
-from recon.core.geometry import VIEW_NAMES, ViewError, check_views
+from recon.core.contracts.geometry import VIEW_NAMES, ViewError, check_views
+from recon.core.contracts.nodes import StageSpec, Strict
 
 SHAPE_KINDS: tuple[str, ...] = ("cube", "sphere", "cylinder", "cone", "torus", "pyramid", "prism", "ellipsoid")
 BACKGROUND_KINDS: tuple[str, ...] = ("flat", "gradient", "noise", "stripes", "checks", "texture")
-
-
-class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class StageSpec(Strict):
-    """A ``{type, params}`` stage: a registered plugin and its parameters.
-
-    Defined in the data wing because the data section holds one (``data.source``); the pipeline
-    schema (:mod:`recon.core.config.schema`) re-exports it for the model stages.
-    """
-
-    type: str = Field(description="a registered plugin name (see `recon plugins`)")
-    params: dict[str, Any] = Field(default_factory=dict)
 
 
 class SplitSpec(Strict):
@@ -92,7 +78,7 @@ class BackgroundSwapAug(Strict):
 
 class AugmentSpec(Strict):
     """Training-time augmentation. ``symmetries`` turns a whole sample (its views, voxels and
-    points together, exactly: see :func:`recon.core.geometry.view_symmetries`); the others apply
+    points together, exactly: see :func:`recon.core.contracts.geometry.view_symmetries`); the others apply
     to each view independently (with its mask), but ``color_jitter.per: sample`` jitters all the
     views of a sample alike.
 

@@ -1,63 +1,19 @@
-"""Pieces shared by the training loop and evaluation: the per-epoch data order, batches on the
-device, and the model's probabilities for a split."""
+"""The model's output for a batch, and its probabilities over a split: what training's validation,
+evaluation, reconstruction and bench share."""
 
 from __future__ import annotations
 
-from typing import Any, Callable, Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import DataLoader
 
 from recon.core.config.schema import TrainSpec
-from recon.core.geometry import view_symmetries
+from recon.core.contracts.geometry import view_symmetries
 from recon.core.model.reconstructor import ReconOutput
-from recon.core.engine.device import autocast
-
-
-def epoch_generator(seed: int, epoch: int, rank: int = 0) -> torch.Generator:
-    """The generator of one epoch's order (rank 0's) and of a process's worker seeds: a function
-    of (seed, epoch, rank) only, so a resumed run sees the very order the uninterrupted one saw."""
-    g = torch.Generator()
-    g.manual_seed(seed * 1_000_003 + epoch + 7_919 * rank)
-    return g
-
-
-class EpochOrder(Sampler[int]):
-    """A permutation of ``n`` indices drawn from ``(seed, epoch)``, from position ``start`` on.
-
-    With ``world`` processes, process ``rank`` takes every ``world``-th position of it from its
-    own: their batches together are the single process's batch of ``world`` times the size.
-    """
-
-    def __init__(self, n: int, seed: int, epoch: int, start: int = 0, rank: int = 0, world: int = 1):
-        self.order = torch.randperm(n, generator=epoch_generator(seed, epoch)).tolist()[start + rank::world]
-
-    def __iter__(self) -> Iterator[int]:
-        return iter(self.order)
-
-    def __len__(self) -> int:
-        return len(self.order)
-
-
-def make_loader(dataset: Dataset, batch_size: int, workers: int, *, seed: int = 0, epoch: int = 0,
-                shuffle: bool = False, start: int = 0, drop_last: bool = False, rank: int = 0, world: int = 1,
-                pin_memory: bool = False) -> DataLoader:
-    """``start`` counts samples of the whole (all processes') order; ``pin_memory`` lets the copies
-    to a GPU overlap (``to_device`` is non-blocking)."""
-    from recon.core.data import collate_views
-
-    kw: dict[str, Any] = {}
-    if shuffle:
-        kw["sampler"] = EpochOrder(len(dataset), seed, epoch, start, rank, world)
-        # Worker seeds (and so the augmentation) come from the same (seed, epoch) generator, one per process.
-        kw["generator"] = epoch_generator(seed, epoch, rank)
-    return DataLoader(dataset, batch_size=batch_size, num_workers=workers, collate_fn=collate_views,
-                      drop_last=drop_last, pin_memory=pin_memory, **kw)
-
-
-def to_device(batch: dict, device: torch.device) -> dict:
-    return {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}
+from recon.core.run.device import autocast
+from recon.core.run.loader import to_device
 
 
 def forward(model: torch.nn.Module, batch: dict, train: TrainSpec, device: torch.device) -> ReconOutput:
@@ -101,7 +57,7 @@ def probabilities(run: Callable[[dict], ReconOutput], batch: dict,
 def turned_probabilities(run: Callable[[dict], ReconOutput], batch: dict) -> tuple[torch.Tensor, ReconOutput]:
     """The probabilities ``[B, R, R, R]`` of ``run`` (a batch to the model's output) averaged over
     every turn of the cube that maps the batch's views onto themselves
-    (``recon.core.geometry.view_symmetries``: 8 for the five views), each turned back, and the
+    (``recon.core.contracts.geometry.view_symmetries``: 8 for the five views), each turned back, and the
     output on the batch as given (the first turn is the identity).
 
     Each turn shows the model another scene of the same kind, seen by the same cameras, so the

@@ -1,4 +1,4 @@
-"""The view geometry of CONVENTIONS.md, in one place.
+"""The view geometry of docs/conventions.md, in one place.
 
 Every part of recon that relates an image to the voxel grid (the generator's masks, `recon data
 check`, the visual hull, the lifting fuser) goes through this module, so a perspective camera can
@@ -47,7 +47,7 @@ class OrthoView:
         return (self.row_sign, self.col_sign, self.depth_sign)
 
 
-# The table of CONVENTIONS.md ("The five views"); rows run top to bottom.
+# The table of docs/conventions.md ("The five views"); rows run top to bottom.
 VIEWS: dict[str, OrthoView] = {
     "front": OrthoView("front", col_axis=X, col_sign=+1, row_axis=Z, row_sign=-1, depth_axis=Y, depth_sign=+1),
     "back": OrthoView("back", col_axis=X, col_sign=-1, row_axis=Z, row_sign=-1, depth_axis=Y, depth_sign=-1),

@@ -9,21 +9,20 @@ errors) and constructs the stage as ``cls(params, ctx)``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar, Iterable, NamedTuple, Optional, Sequence
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict
 from torch import nn
 
-from recon.core.errors import ShapeError
-from recon.core.model.contracts import Feature, FeatureSpec
+from recon.core.contracts.errors import ShapeError
+from recon.core.contracts.features import Feature, FeatureSpec
+from recon.core.contracts.nodes import Strict
 
 
-class Params(BaseModel):
+class Params(Strict):
     """Base of every plugin's parameters: a typo in a parameter is an error, not a default."""
-
-    model_config = ConfigDict(extra="forbid", protected_namespaces=())
 
 
 @dataclass(frozen=True)
@@ -162,7 +161,46 @@ class PostProcessor(Stage):
         return f"{self.name}({self.params!r})"
 
 
-_MODEL_STAGE_BASES: dict[str, type[Stage]] = {
+class DatasetSource(Stage):
+    """Where a pipeline's samples come from (``data.source``).
+
+    Built as ``cls(params, data)`` with the pipeline's whole ``data`` section (views, image size,
+    resolution, augmentation), the way model stages get a :class:`BuildContext`. A source knows
+    where its data lives by default, makes sure it is there and fits the pipeline, and opens a
+    split as a torch ``Dataset`` whose items follow the batch contract of ``collate_views``.
+    """
+
+    stage = "dataset"
+
+    def __init__(self, params: Params, data: Any):  # data: the pipeline's DataSpec
+        self.params = params
+        self.data = data
+
+    @classmethod
+    def view_names(cls, params: Params) -> Optional[tuple[str, ...]]:
+        """The view names this source gives, in order, when they are its own; ``None``: any of the
+        five conventions views that its datasets hold."""
+        return None
+
+    def default_root(self) -> Path:  # pragma: no cover - abstract
+        """The dataset folder when neither ``--data`` nor ``data.root`` names one."""
+        raise NotImplementedError
+
+    def prepare(self, root: Path, progress: bool = True) -> Path:  # pragma: no cover - abstract
+        """Make sure the data is at ``root`` and fits the pipeline; a :class:`DataError` says what is wrong."""
+        raise NotImplementedError
+
+    def open(self, root: Path, split: str, augment: bool = False, load_points: bool = False) -> Any:  # pragma: no cover
+        """One split (train, val or test) as a torch ``Dataset`` of items in the batch contract."""
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{self.name}({self.params!r})"
+
+
+# The stage of each base class, in data-flow order.
+STAGE_BASES: dict[str, type[Stage]] = {
+    "dataset": DatasetSource,
     "encoder": Encoder,
     "fuser": Fuser,
     "decoder": Decoder,
@@ -171,19 +209,7 @@ _MODEL_STAGE_BASES: dict[str, type[Stage]] = {
 }
 
 
-def __getattr__(name: str):
-    # STAGE_BASES: the stage of each base class. The dataset stage's base lives in the data wing and
-    # builds on Stage and Params above, so it is imported on first use: at import time each module
-    # would find the other half-made.
-    if name == "STAGE_BASES":
-        from recon.core.data.sources import DatasetSource
-
-        bases = globals()["STAGE_BASES"] = {"dataset": DatasetSource, **_MODEL_STAGE_BASES}
-        return bases
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 __all__ = [
-    "BuildContext", "Decoder", "Encoder", "Feature", "FeatureSpec", "FusionOutput", "Fuser", "Loss",
+    "BuildContext", "DatasetSource", "Decoder", "Encoder", "Feature", "FeatureSpec", "FusionOutput", "Fuser", "Loss",
     "Params", "PostProcessor", "STAGE_BASES", "Stage",
 ]

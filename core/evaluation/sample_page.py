@@ -10,7 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from recon.core.geometry import VIEW_NAMES, check_views
+from recon.core.contracts.geometry import VIEW_NAMES, check_views
 from recon.core.outputs.viewer import voxel_figure, write_html
 from recon.core.data import layout
 

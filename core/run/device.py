@@ -9,7 +9,7 @@ import os
 import torch
 
 from recon.core.config.schema import TrainSpec
-from recon.core.errors import PipelineError
+from recon.core.contracts.errors import PipelineError
 from recon.core.model.functional import is_channels_last_3d
 
 ALLOC_CONF = "PYTORCH_CUDA_ALLOC_CONF"

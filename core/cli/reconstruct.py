@@ -6,13 +6,13 @@ import argparse
 import json
 from pathlib import Path
 
-from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from recon.core.outputs.export import FORMATS, parse_formats, write_outputs
-
-console = Console()
+from recon.core.cli.common import console
+from recon.core.reconstruct.export import FORMATS, parse_formats, write_outputs
+from recon.core.reconstruct.pipeline import ReconstructionPipeline, samples_in, views_from_files
+from recon.core.run.device import pick_device
 
 
 def _describe(rec, out: Path, files) -> None:
@@ -29,11 +29,7 @@ def _describe(rec, out: Path, files) -> None:
 
 
 def _reconstruct(args: argparse.Namespace) -> int:
-    from recon.core.reconstruct import ReconstructionPipeline, samples_in, views_from_files
-
     formats = parse_formats(args.format)
-    from recon.core.engine.device import pick_device
-
     pipe = ReconstructionPipeline.from_checkpoint(args.checkpoint, threshold=args.threshold, aspect=args.aspect,
                                                   device=pick_device(args.device))
     console.print(f"[dim]model from {escape(str(args.checkpoint))}: views {', '.join(pipe.trained_views)}, "
@@ -60,13 +56,6 @@ def _reconstruct(args: argparse.Namespace) -> int:
     return 0
 
 
-def _serve(args: argparse.Namespace) -> int:
-    from recon.core.serve import serve
-
-    serve(args.checkpoint, host=args.host, port=args.port, out_dir=args.out)
-    return 0
-
-
 def register(subparsers) -> None:
     p = subparsers.add_parser("reconstruct", help="reconstruct a voxel grid from your own images of the views")
     p.add_argument("--checkpoint", required=True, type=Path, help="a checkpoint written by `recon train`")
@@ -86,10 +75,3 @@ def register(subparsers) -> None:
     p.add_argument("--device", default="cpu", help="cpu (default), auto, cuda or cuda:N")
     p.add_argument("-v", "--verbose", action="store_true", help="describe every sample in batch mode")
     p.set_defaults(func=_reconstruct)
-
-    p = subparsers.add_parser("serve", help="a local web page: drop five images, see and download the reconstruction")
-    p.add_argument("--checkpoint", required=True, type=Path)
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default: this machine only)")
-    p.add_argument("--port", type=int, default=8000)
-    p.add_argument("--out", type=Path, help="the server's output folder (default: a new temporary folder)")
-    p.set_defaults(func=_serve)

@@ -1,0 +1,1 @@
+"""``recon bench``: where the time goes, measured in one process, as ratios. Internal."""

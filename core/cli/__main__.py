@@ -1,0 +1,7 @@
+"""``python -m recon.core.cli``: the ``recon`` command (torchrun starts its processes so)."""
+
+import sys
+
+from recon.core.cli import main
+
+sys.exit(main())

@@ -1,0 +1,49 @@
+"""``recon bench``: where a pipeline's time goes, as ratios measured in one process."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import torch
+
+from recon.core.bench.model import bench, print_table
+from recon.core.cli.common import add_set_arg
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    if args.threads:
+        # On a loaded machine fewer threads than cores can be many times faster: OpenMP's
+        # barriers wait for every thread, and a descheduled one stalls them all.
+        torch.set_num_threads(args.threads)
+    result = bench(args.pipeline, args.overrides, repeats=args.repeats, batch=args.batch,
+                   bfloat16=args.bfloat16, float16=args.float16, train=not args.no_train, device=args.device,
+                   optimise=not args.eager, compile=args.compile, data=not args.no_data, against=args.against)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print_table(result)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="time a pipeline against its bare encoder, in one process")
+    p.add_argument("--pipeline", default="enhanced_pix2vox")
+    add_set_arg(p)
+    p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto")
+    p.add_argument("--threads", type=int, help="CPU threads (torch.set_num_threads); default: torch's")
+    precision = p.add_mutually_exclusive_group()
+    precision.add_argument("--bfloat16", action="store_true", help="bfloat16 autocast (the CPU's mixed precision)")
+    precision.add_argument("--float16", action="store_true", help="float16 autocast (CUDA's mixed precision)")
+    p.add_argument("--eager", action="store_true",
+                   help="time inference on the model as trained, without the batch-norm folding and "
+                        "channels-last layout that `recon reconstruct` applies")
+    p.add_argument("--compile", action="store_true", help="torch.compile the model for inference")
+    p.add_argument("--against", metavar="PIPELINE",
+                   help="also time another pipeline's model on the same sample (e.g. pix2vox_a), prepared alike")
+    p.add_argument("--no-train", action="store_true", help="skip the training-step figures")
+    p.add_argument("--no-data", action="store_true", help="skip dataset generation and loader figures")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=run_bench)

@@ -1,0 +1,36 @@
+"""``recon evaluate``: the standard metrics of a trained model on a split, with report.json and report.html."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from recon.core.cli.common import print_evaluation
+from recon.core.contracts.errors import PipelineError
+from recon.core.evaluation.evaluate import evaluate_checkpoint
+from recon.core.run.run_folder import RunFolder
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    if (args.run is None) == (args.checkpoint is None):
+        raise PipelineError("give exactly one of --run RUN or --checkpoint CKPT")
+    checkpoint = RunFolder.existing(args.run, need="best").best if args.run is not None else args.checkpoint
+    written = evaluate_checkpoint(checkpoint, data=args.data, split=args.split, out=args.out,
+                                  save_predictions=args.save_predictions, quiet=args.quiet, symmetries=args.symmetries)
+    print_evaluation(written, args.quiet)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("evaluate", help="the standard metrics of a trained model on a split, with report.json/html")
+    p.add_argument("--run", type=Path, help="a run folder (its checkpoints/best.pt)")
+    p.add_argument("--checkpoint", type=Path, help="a checkpoint file")
+    p.add_argument("--data", type=Path, help="dataset folder; default: the one the model was trained on")
+    p.add_argument("--split", choices=["train", "val", "test"], help="default: the pipeline's eval.split (test)")
+    p.add_argument("--out", type=Path, help="folder for the report; default: the run folder")
+    p.add_argument("--save-predictions", action="store_true", help="also write predictions.npz")
+    p.add_argument("--symmetries", action=argparse.BooleanOptionalAction, default=None,
+                   help="average each prediction over the views' symmetries (eval.symmetries); default: as the "
+                        "pipeline says")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_evaluate)
