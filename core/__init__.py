@@ -15,25 +15,25 @@ reconstruction) load on first use, so importing a plugin stays cheap.
 
 from importlib import import_module
 
-from recon.core.contracts.errors import (CheckpointError, DataError, PipelineError, PluginError, ReconError,
+from .contracts.errors import (CheckpointError, DataError, PipelineError, PluginError, ReconError,
                                          ShapeError)
-from recon.core.contracts.features import FeatureSpec
-from recon.core.contracts.geometry import (VIEW_NAMES, ViewError, as_seen_from, check_views, grid_to_camera,
+from .contracts.features import FeatureSpec
+from .contracts.geometry import (VIEW_NAMES, ViewError, as_seen_from, check_views, grid_to_camera,
                                            hull_intervals, interval_volume, lift, no_camera_message, opposite_view,
                                            ray_intervals, resample_maps, resize_mask, visual_hull, without_camera)
-from recon.core.contracts.images import IMAGENET_MEAN, IMAGENET_STD, denormalize, normalize
-from recon.core.contracts.nodes import StageSpec
-from recon.core.contracts.stages import (BuildContext, DatasetSource, Decoder, Encoder, FusionOutput, Fuser, Loss,
+from .contracts.images import IMAGENET_MEAN, IMAGENET_STD, denormalize, normalize
+from .contracts.nodes import StageSpec
+from .contracts.stages import (BuildContext, DatasetSource, Decoder, Encoder, FusionOutput, Fuser, Loss,
                                          Params, PostProcessor, Stage)
-from recon.core.registry import ENTRY_POINT_GROUP, build_stage, get_registry, hookimpl, reset_registry
-from recon.core.config.data import DataSpec
-from recon.core.config.loader import dump_pipeline, load_pipeline, load_pipeline_dict
-from recon.core.config.schema import PipelineSpec
-from recon.core.model.builder import PostprocChain, build_loss, build_model, build_postproc
-from recon.core.model.functional import fold_children, soft_overlap, unfold_children, upsampled
-from recon.core.model.layers import Conv3d, UpsamplingSequential
-from recon.core.model.reconstructor import ReconOutput, Reconstructor
-from recon.core.outputs.binvox import Binvox, read_binvox, write_binvox
+from .registry import ENTRY_POINT_GROUP, build_stage, get_registry, hookimpl, reset_registry
+from .config.data import DataSpec
+from .config.loader import dump_pipeline, load_pipeline, load_pipeline_dict
+from .config.schema import PipelineSpec
+from .model.builder import PostprocChain, build_loss, build_model, build_postproc
+from .model.functional import fold_children, soft_overlap, unfold_children, upsampled
+from .model.layers import Conv3d, UpsamplingSequential
+from .model.reconstructor import ReconOutput, Reconstructor
+from .outputs.binvox import Binvox, read_binvox, write_binvox
 
 __version__ = "0.1.0"
 

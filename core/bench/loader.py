@@ -6,7 +6,7 @@ import time
 
 from torch.utils.data import DataLoader
 
-from recon.core.data.dataset import MultiViewDataset, collate_views
+from ..data.dataset import MultiViewDataset, collate_views
 
 
 def bench_loader(root, batch_size: int = 8, workers: int = 2, split: str = "train", batches: int = 50) -> float:

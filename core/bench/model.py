@@ -20,14 +20,14 @@ from typing import Any, Callable
 
 import torch
 
-from recon.core.config.loader import load_pipeline
-from recon.core.contracts.errors import PipelineError
-from recon.core.run.device import fast_layout, make_optimizer, pick_device
-from recon.core.run.predict import probabilities
-from recon.core.evaluation.evaluate import turns
-from recon.core.model.builder import build_loss, build_model, build_postproc
-from recon.core.model.inference import optimise_for_inference
-from recon.core.bench.timing import peak_memory, wall_seconds
+from ..config.loader import load_pipeline
+from ..contracts.errors import PipelineError
+from ..run.device import fast_layout, make_optimizer, pick_device
+from ..run.predict import probabilities
+from ..evaluation.evaluate import turns
+from ..model.builder import build_loss, build_model, build_postproc
+from ..model.inference import optimise_for_inference
+from .timing import peak_memory, wall_seconds
 
 # Samples in the generated dataset that the loader is timed on: a few batches after warm-up.
 DATA_SAMPLES = 48
@@ -245,8 +245,8 @@ def _bench_training(spec, model, images, masks, autocast, repeats, device) -> di
 
 def _bench_data(spec, train_samples_s: float | None) -> dict[str, Any]:
     """Generation and loading of a small dataset at the pipeline's sizes, in a temporary folder."""
-    from recon.core.bench.loader import bench_loader
-    from recon.core.data.generator import generate_dataset
+    from .loader import bench_loader
+    from ..data.generator import generate_dataset
 
     with tempfile.TemporaryDirectory(prefix="recon-bench-") as tmp:
         start = time.perf_counter()

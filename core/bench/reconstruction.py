@@ -9,11 +9,11 @@ from typing import Callable, Optional, Sequence, Union
 
 import torch
 
-from recon.core.bench.timing import wall_seconds
-from recon.core.data import layout
-from recon.core.data.generator import Settings, generate_sample
-from recon.core.reconstruct.export import write_outputs
-from recon.core.reconstruct.pipeline import ReconstructionPipeline, samples_in, views_in_folder
+from .timing import wall_seconds
+from ..data import layout
+from ..data.generator import Settings, generate_sample
+from ..reconstruct.export import write_outputs
+from ..reconstruct.pipeline import ReconstructionPipeline, samples_in, views_in_folder
 
 
 def _timed(fn: Callable[[], object], repeats: int) -> float:

@@ -11,7 +11,7 @@ from typing import Any, Callable, Iterator
 
 import torch
 
-from recon.core.run.host_memory import release_freed_memory
+from ..run.host_memory import release_freed_memory
 
 
 def wall_seconds(fn: Callable[[], Any], repeats: int, warmup: int = 2, device: torch.device | None = None,

@@ -13,9 +13,9 @@ from typing import Optional, Sequence
 
 from rich.markup import escape
 
-from recon.core.cli.common import err_console
-from recon.core.contracts.errors import ReconError
-from recon.core.run.host_memory import keep_freed_memory
+from .common import err_console
+from ..contracts.errors import ReconError
+from ..run.host_memory import keep_freed_memory
 
 # Each adds its commands through its own ``register(subparsers)``, in this order.
 COMMAND_MODULES: tuple[str, ...] = (

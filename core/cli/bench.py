@@ -7,8 +7,8 @@ import json
 
 import torch
 
-from recon.core.bench.model import bench, print_table
-from recon.core.cli.common import add_set_arg
+from ..bench.model import bench, print_table
+from .common import add_set_arg
 
 
 def run_bench(args: argparse.Namespace) -> int:

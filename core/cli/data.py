@@ -8,13 +8,13 @@ from pathlib import Path
 from rich.markup import escape
 from rich.table import Table
 
-from recon.core.cli.common import console
-from recon.core.config.data import SHAPE_KINDS
-from recon.core.contracts.errors import DataError
+from .common import console
+from ..config.data import SHAPE_KINDS
+from ..contracts.errors import DataError
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from recon.core.data.generator import generate_dataset
+    from ..data.generator import generate_dataset
 
     overrides = {"samples": args.samples, "seed": args.seed, "resolution": args.resolution,
                  "image_size": args.image_size, "pose": args.pose, "voxelizer": args.voxelizer}
@@ -26,7 +26,7 @@ def _generate(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from recon.core.data.check import check_dataset
+    from ..data.check import check_dataset
 
     problems = check_dataset(args.dir)
     if not problems:
@@ -40,7 +40,7 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _show(args: argparse.Namespace) -> int:
-    from recon.core.evaluation.sample_page import show_sample
+    from ..evaluation.sample_page import show_sample
 
     sid = args.id.zfill(6) if args.id.isdigit() else args.id
     if not (Path(args.dir) / "samples" / sid).is_dir():

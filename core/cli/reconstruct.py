@@ -9,10 +9,10 @@ from pathlib import Path
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from recon.core.cli.common import console
-from recon.core.reconstruct.export import FORMATS, parse_formats, write_outputs
-from recon.core.reconstruct.pipeline import ReconstructionPipeline, samples_in, views_from_files
-from recon.core.run.device import pick_device
+from .common import console
+from ..reconstruct.export import FORMATS, parse_formats, write_outputs
+from ..reconstruct.pipeline import ReconstructionPipeline, samples_in, views_from_files
+from ..run.device import pick_device
 
 
 def _describe(rec, out: Path, files) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from recon.core.reconstruct.serve import serve
+from ..reconstruct.serve import serve
 
 
 def _serve(args: argparse.Namespace) -> int:

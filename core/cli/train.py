@@ -6,9 +6,9 @@ import argparse
 import time
 from pathlib import Path
 
-from recon.core.cli.common import add_pipeline_args, print_evaluation
-from recon.core.cli.common import err_console as console
-from recon.core.contracts.errors import PipelineError, ReconError
+from .common import add_pipeline_args, print_evaluation
+from .common import err_console as console
+from ..contracts.errors import PipelineError, ReconError
 
 
 def _training_args(p: argparse.ArgumentParser) -> None:
@@ -25,7 +25,7 @@ def _training_args(p: argparse.ArgumentParser) -> None:
 
 def _pipeline(args: argparse.Namespace):
     """The pipeline of a fresh run, its stages checked (`_check_stages`), or None for --resume."""
-    from recon.core.config.loader import load_pipeline
+    from ..config.loader import load_pipeline
 
     pipeline = args.pipeline_option or args.pipeline
     if args.resume is not None:
@@ -46,8 +46,8 @@ def _check_stages(spec) -> None:
     parameters does so before a dataset is generated for the run, not minutes after."""
     import torch
 
-    from recon.core.model.builder import build_loss, build_model, build_postproc
-    from recon.core.run.checkpoint import without_pretrained
+    from ..model.builder import build_loss, build_model, build_postproc
+    from ..run.checkpoint import without_pretrained
 
     build_loss(spec)
     build_postproc(spec)
@@ -61,8 +61,8 @@ def _check_stages(spec) -> None:
 
 
 def _dataset(spec, args: argparse.Namespace) -> Path:
-    from recon.core.engine import distributed
-    from recon.core.run.datasets import dataset_root, ensure_dataset
+    from ..engine import distributed
+    from ..run.datasets import dataset_root, ensure_dataset
 
     root = dataset_root(spec, args.data)
     return distributed.main_first(lambda: ensure_dataset(spec, root, progress=not args.quiet),
@@ -70,7 +70,7 @@ def _dataset(spec, args: argparse.Namespace) -> Path:
 
 
 def _trainer(args: argparse.Namespace):
-    from recon.core.engine.train import resume, start
+    from ..engine.train import resume, start
 
     spec = _pipeline(args)
     if spec is None:
@@ -81,7 +81,7 @@ def _trainer(args: argparse.Namespace):
 def _launch(args: argparse.Namespace) -> int:
     """``--nproc N``: this command again in N processes under torchrun, the dataset made first
     (here, once) so no process waits on it."""
-    from recon.core.engine import distributed
+    from ..engine import distributed
 
     if args.nproc < 1:
         raise PipelineError(f"--nproc must be 1 or more (got {args.nproc})")
@@ -102,7 +102,7 @@ def _launch(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace):
-    from recon.core.engine import distributed
+    from ..engine import distributed
 
     trainer = _trainer(args)
     d = trainer.display
@@ -126,7 +126,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from recon.core.evaluation.evaluate import evaluate_checkpoint
+    from ..evaluation.evaluate import evaluate_checkpoint
 
     if args.nproc != 1:
         return _launch(args)

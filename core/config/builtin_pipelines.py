@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from recon.core.registry.hookspecs import hookimpl
+from ..registry.hookspecs import hookimpl
 
 PIPELINE_DIR = Path(__file__).parent / "pipelines"
 

@@ -7,8 +7,8 @@ from typing import Any, Literal, Optional
 
 from pydantic import Field, field_validator
 
-from recon.core.contracts.geometry import VIEW_NAMES, ViewError, check_views
-from recon.core.contracts.nodes import StageSpec, Strict
+from ..contracts.geometry import VIEW_NAMES, ViewError, check_views
+from ..contracts.nodes import StageSpec, Strict
 
 SHAPE_KINDS: tuple[str, ...] = ("cube", "sphere", "cylinder", "cone", "torus", "pyramid", "prism", "ellipsoid")
 BACKGROUND_KINDS: tuple[str, ...] = ("flat", "gradient", "noise", "stripes", "checks", "texture")

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from recon.core.registry import Registry, get_registry
-from recon.core.config.schema import PipelineSpec
+from ..registry import Registry, get_registry
+from .schema import PipelineSpec
 
 
 def _stage_schema(stage: str, registry: Registry) -> dict[str, Any]:

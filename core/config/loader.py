@@ -14,9 +14,9 @@ from typing import Any, Iterable, Optional, Sequence
 import yaml
 from pydantic import BaseModel, ValidationError
 
-from recon.core.contracts.errors import PipelineError, PluginError
-from recon.core.registry import Registry, get_registry, suggest
-from recon.core.config.schema import PipelineSpec
+from ..contracts.errors import PipelineError, PluginError
+from ..registry import Registry, get_registry, suggest
+from .schema import PipelineSpec
 
 PIPELINE_SUFFIXES = (".yaml", ".yml", ".json")
 

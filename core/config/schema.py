@@ -10,8 +10,8 @@ from typing import Literal, Optional, Union
 
 from pydantic import Field
 
-from recon.core.config.data import DataSpec
-from recon.core.contracts.nodes import StageSpec, Strict
+from .data import DataSpec
+from ..contracts.nodes import StageSpec, Strict
 
 
 class ModelSpec(Strict):

@@ -11,7 +11,7 @@ from typing import Literal, Optional
 
 import torch
 
-from recon.core.contracts.errors import ShapeError
+from .errors import ShapeError
 
 Feature = Literal["pooled", "spatial", "volumetric", "vector", "volume"]
 

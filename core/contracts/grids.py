@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from recon.core.contracts.errors import ShapeError
+from .errors import ShapeError
 
 
 def cubic_grid(voxels, what: str = "voxels") -> np.ndarray:

@@ -16,9 +16,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from recon.core.contracts.errors import ShapeError
-from recon.core.contracts.features import Feature, FeatureSpec
-from recon.core.contracts.nodes import Strict
+from .errors import ShapeError
+from .features import Feature, FeatureSpec
+from .nodes import Strict
 
 
 class Params(Strict):

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from recon.core.contracts.errors import DataError
-from recon.core.contracts.geometry import VIEW_NAMES, ViewError, check_views, project_mask, resize_mask
-from recon.core.data import layout
-from recon.core.data.split import SPLITS
+from ..contracts.errors import DataError
+from ..contracts.geometry import VIEW_NAMES, ViewError, check_views, project_mask, resize_mask
+from . import layout
+from .split import SPLITS
 
 MIN_IOU = 0.85  # a flipped or swapped view scores far lower; coarse grids (32^3) score above it
 

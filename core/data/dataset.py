@@ -14,12 +14,12 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from recon.core.contracts.errors import DataError
-from recon.core.contracts.images import normalize
-from recon.core.contracts.geometry import VIEW_NAMES, ViewError, check_views, view_symmetries
-from recon.core.data import layout
-from recon.core.data.augment import Augmenter
-from recon.core.config.data import AugmentSpec
+from ..contracts.errors import DataError
+from ..contracts.images import normalize
+from ..contracts.geometry import VIEW_NAMES, ViewError, check_views, view_symmetries
+from . import layout
+from .augment import Augmenter
+from ..config.data import AugmentSpec
 
 class MultiViewDataset(Dataset):
     """Samples of one split of a dataset folder.

@@ -20,15 +20,15 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
 from rich.text import Text
 
-from recon.core.contracts.errors import PipelineError
-from recon.core.data import layout
-from recon.core.data.points import sample_surface, surface_mesh
-from recon.core.data.pose import random_pose, rest_on_layer
-from recon.core.data.render import random_appearance, render_view
-from recon.core.data.shapes import random_shape
-from recon.core.config.data import DataSpec
-from recon.core.data.split import stratified_split
-from recon.core.data.voxelize import voxelize
+from ..contracts.errors import PipelineError
+from . import layout
+from .points import sample_surface, surface_mesh
+from .pose import random_pose, rest_on_layer
+from .render import random_appearance, render_view
+from .shapes import random_shape
+from ..config.data import DataSpec
+from .split import stratified_split
+from .voxelize import voxelize
 
 GENERATOR = "recon.synthetic"
 # Bump when the same settings would give different samples: a rerun then rewrites them all.

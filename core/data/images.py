@@ -20,9 +20,9 @@ from typing import Literal, Union
 import cv2
 import numpy as np
 
-from recon.core.contracts.images import IMAGENET_MEAN
-from recon.core.data.layout import PNG_END
-from recon.core.contracts.errors import DataError
+from ..contracts.images import IMAGENET_MEAN
+from .layout import PNG_END
+from ..contracts.errors import DataError
 
 # 64 megapixels: beyond any camera a person would photograph an object with, and a 3-channel
 # 16-bit decode of it still fits in 400 MB.

@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from recon.core.contracts.errors import DataError
+from ..contracts.errors import DataError
 
 MANIFEST = "manifest.json"
 SAMPLES = "samples"

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from recon.core.contracts.geometry import VIEWS
-from recon.core.data.pose import Pose
-from recon.core.data.shapes import Shape
-from recon.core.config.data import BACKGROUND_KINDS as BACKGROUNDS
+from ..contracts.geometry import VIEWS
+from .pose import Pose
+from .shapes import Shape
+from ..config.data import BACKGROUND_KINDS as BACKGROUNDS
 PATTERNS: tuple[str, ...] = ("plain", "stripes", "checks", "bands")
 
 HIT_EPS = 1e-4  # local units: the object's largest side is about 1

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from recon.core.config.data import SHAPE_KINDS
+from ..config.data import SHAPE_KINDS
 
 
 @dataclass

@@ -10,9 +10,9 @@ import hashlib
 import json
 from pathlib import Path
 
-from recon.core.config.data import DataSpec
-from recon.core.contracts.stages import DatasetSource
-from recon.core.registry import build_stage
+from ..config.data import DataSpec
+from ..contracts.stages import DatasetSource
+from ..registry import build_stage
 
 DATASETS_DIR = Path("datasets")
 

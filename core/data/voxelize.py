@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from recon.core.contracts.geometry import voxel_centres
-from recon.core.data.points import sample_surface
-from recon.core.data.pose import Pose
-from recon.core.data.shapes import Shape
+from ..contracts.geometry import voxel_centres
+from .points import sample_surface
+from .pose import Pose
+from .shapes import Shape
 
 VOXELIZERS: tuple[str, ...] = ("exact", "paper")
 

@@ -42,8 +42,8 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from recon.core.contracts.errors import PipelineError
-from recon.core.run.device import pick_device
+from ..contracts.errors import PipelineError
+from ..run.device import pick_device
 
 T = TypeVar("T")
 

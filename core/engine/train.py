@@ -24,23 +24,23 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 import torch
 
-from recon.core.config.loader import dump_pipeline
-from recon.core.config.schema import PipelineSpec
-from recon.core.contracts.errors import CheckpointError, ReconError
-from recon.core.evaluation.evaluate import val_threshold
-from recon.core.evaluation.metrics import binarize, classification_scores, confusion_matrix
-from recon.core.evaluation.thresholds import ThresholdSweep, choose_threshold
-from recon.core.model.builder import build_loss, build_model
-from recon.core.engine import distributed
-from recon.core.engine.average import WeightAverage
-from recon.core.run.checkpoint import (read_checkpoint, rng_state, save_checkpoint, set_rng_state, stored_pipeline,
+from ..config.loader import dump_pipeline
+from ..config.schema import PipelineSpec
+from ..contracts.errors import CheckpointError, ReconError
+from ..evaluation.evaluate import val_threshold
+from ..evaluation.metrics import binarize, classification_scores, confusion_matrix
+from ..evaluation.thresholds import ThresholdSweep, choose_threshold
+from ..model.builder import build_loss, build_model
+from . import distributed
+from .average import WeightAverage
+from ..run.checkpoint import (read_checkpoint, rng_state, save_checkpoint, set_rng_state, stored_pipeline,
                          update_checkpoint, without_pretrained)
-from recon.core.run.datasets import open_split
-from recon.core.run.device import fast_layout, free_cached_memory, grad_scaler, make_optimizer, pick_device, precision_note
-from recon.core.run.loader import make_loader, to_device
-from recon.core.run.predict import forward, predict
-from recon.core.engine.progress import TrainingDisplay
-from recon.core.run.run_folder import RunFolder
+from ..run.datasets import open_split
+from ..run.device import fast_layout, free_cached_memory, grad_scaler, make_optimizer, pick_device, precision_note
+from ..run.loader import make_loader, to_device
+from ..run.predict import forward, predict
+from .progress import TrainingDisplay
+from ..run.run_folder import RunFolder
 
 
 class NonFiniteLoss(ReconError):
@@ -504,7 +504,7 @@ def start(spec: PipelineSpec, data_root: Path, out: Optional[str | Path] = None,
 def resume(run_dir: str | Path, data_root: Path | None = None, *, quiet: bool = False,
            callbacks: Sequence[Callback] = ()) -> Trainer:
     """A trainer that continues the run in ``run_dir`` from its ``last.pt``, as if never stopped."""
-    from recon.core.run.datasets import dataset_root
+    from ..run.datasets import dataset_root
 
     run = RunFolder.existing(run_dir, need="last")
     state = read_checkpoint(run.last)

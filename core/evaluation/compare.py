@@ -9,8 +9,8 @@ import math
 from pathlib import Path
 from typing import Any, Sequence
 
-from recon.core.contracts.errors import DataError
-from recon.core.evaluation.report import STANDARD_METRICS
+from ..contracts.errors import DataError
+from .report import STANDARD_METRICS
 
 COLUMNS: tuple[tuple[str, str], ...] = (
     ("run", "run"), ("pipeline", "pipeline"), ("samples", "samples"), ("turns", "turns"), ("threshold", "threshold"),

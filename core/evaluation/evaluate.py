@@ -17,15 +17,15 @@ from typing import Any, Optional, Sequence
 import numpy as np
 import torch
 
-from recon.core.config.schema import PipelineSpec
-from recon.core.run.datasets import open_split
-from recon.core.run.loader import make_loader
-from recon.core.run.predict import predict
-from recon.core.contracts.errors import PipelineError
-from recon.core.contracts.geometry import ViewError, view_symmetries
-from recon.core.model.builder import PostprocChain, build_postproc
-from recon.core.evaluation.metrics import MetricAccumulator, binarize, classification_scores, confusion_matrix, iou
-from recon.core.evaluation.thresholds import ThresholdSweep, choose_threshold
+from ..config.schema import PipelineSpec
+from ..run.datasets import open_split
+from ..run.loader import make_loader
+from ..run.predict import predict
+from ..contracts.errors import PipelineError
+from ..contracts.geometry import ViewError, view_symmetries
+from ..model.builder import PostprocChain, build_postproc
+from .metrics import MetricAccumulator, binarize, classification_scores, confusion_matrix, iou
+from .thresholds import ThresholdSweep, choose_threshold
 
 
 @dataclass
@@ -224,11 +224,11 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
     """Evaluate a checkpoint and write its report (and predictions) into ``out``: by default the
     run folder the checkpoint belongs to, else the checkpoint's folder. ``symmetries`` overrides
     the stored pipeline's ``eval.symmetries``."""
-    from recon.core.run.checkpoint import load_model, read_checkpoint
-    from recon.core.run.datasets import dataset_root, ensure_dataset
-    from recon.core.run.device import fast_layout, pick_device
-    from recon.core.run.run_folder import RunFolder
-    from recon.core.evaluation.report import write_html_report, write_json
+    from ..run.checkpoint import load_model, read_checkpoint
+    from ..run.datasets import dataset_root, ensure_dataset
+    from ..run.device import fast_layout, pick_device
+    from ..run.run_folder import RunFolder
+    from .report import write_html_report, write_json
 
     checkpoint = Path(checkpoint)
     payload = read_checkpoint(checkpoint)

@@ -40,8 +40,8 @@ from typing import Any, Hashable, Iterable, Optional, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
-from recon.core.contracts.errors import ShapeError
-from recon.core.contracts.grids import face_centres_voxel_units
+from ..contracts.errors import ShapeError
+from ..contracts.grids import face_centres_voxel_units
 
 CLASSES: tuple[str, str] = ("empty", "occupied")
 

@@ -14,8 +14,8 @@ from typing import Any, Sequence
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from recon.core.data import layout
-from recon.core.outputs.viewer import voxel_figure, write_html
+from ..data import layout
+from ..outputs.viewer import voxel_figure, write_html
 
 # The metrics every table shows, in order, with their labels (and units where they have one).
 STANDARD_METRICS: tuple[tuple[str, str], ...] = (

@@ -10,9 +10,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from recon.core.contracts.geometry import VIEW_NAMES, check_views
-from recon.core.outputs.viewer import voxel_figure, write_html
-from recon.core.data import layout
+from ..contracts.geometry import VIEW_NAMES, check_views
+from ..outputs.viewer import voxel_figure, write_html
+from ..data import layout
 
 
 def _img_tag(array: np.ndarray, caption: str) -> str:

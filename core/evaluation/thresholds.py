@@ -10,8 +10,8 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from recon.core.contracts.errors import ShapeError
-from recon.core.evaluation.metrics import voxel_counts, iou_from_counts, as_occupancy, binarize, to_numpy
+from ..contracts.errors import ShapeError
+from .metrics import voxel_counts, iou_from_counts, as_occupancy, binarize, to_numpy
 
 DEFAULT_THRESHOLDS: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(2, 19))  # 0.1..0.9
 

@@ -11,12 +11,12 @@ from typing import Sequence
 
 import numpy as np
 
-from recon.core.config.schema import PipelineSpec
-from recon.core.contracts.errors import PipelineError
-from recon.core.contracts.features import describe_kind
-from recon.core.contracts.stages import BuildContext, PostProcessor
-from recon.core.model.reconstructor import Reconstructor
-from recon.core.registry import build_stage, get_registry
+from ..config.schema import PipelineSpec
+from ..contracts.errors import PipelineError
+from ..contracts.features import describe_kind
+from ..contracts.stages import BuildContext, PostProcessor
+from .reconstructor import Reconstructor
+from ..registry import build_stage, get_registry
 
 
 def context(spec: PipelineSpec) -> BuildContext:

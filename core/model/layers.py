@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from recon.core.model.functional import is_channels_last_3d
+from .functional import is_channels_last_3d
 
 
 def conv3d(input: torch.Tensor, weight: torch.Tensor, bias, padding: tuple[int, int, int],

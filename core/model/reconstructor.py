@@ -7,9 +7,9 @@ from typing import Any, NamedTuple, Optional, Sequence
 import torch
 from torch import nn
 
-from recon.core.contracts.errors import ShapeError
-from recon.core.contracts.geometry import ViewError, check_views
-from recon.core.contracts.stages import Decoder, Encoder, Fuser
+from ..contracts.errors import ShapeError
+from ..contracts.geometry import ViewError, check_views
+from ..contracts.stages import Decoder, Encoder, Fuser
 
 
 class ReconOutput(NamedTuple):

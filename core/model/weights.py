@@ -12,7 +12,7 @@ from typing import Optional
 import torch
 import torchvision
 
-from recon.core.contracts.errors import CheckpointError, PluginError
+from ..contracts.errors import CheckpointError, PluginError
 
 
 def torch_hub_file(url: str) -> Path:

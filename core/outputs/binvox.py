@@ -25,7 +25,7 @@ from typing import Union
 
 import numpy as np
 
-from recon.core.contracts.errors import DataError, ShapeError
+from ..contracts.errors import DataError, ShapeError
 
 PathLike = Union[str, Path]
 

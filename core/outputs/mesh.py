@@ -18,8 +18,8 @@ from typing import Callable, Union
 
 import numpy as np
 
-from recon.core.contracts.errors import ReconError, ShapeError
-from recon.core.contracts.grids import cubic_grid, exposed_faces
+from ..contracts.errors import ReconError, ShapeError
+from ..contracts.grids import cubic_grid, exposed_faces
 
 PathLike = Union[str, Path]
 

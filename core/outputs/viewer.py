@@ -14,7 +14,7 @@ from typing import Mapping, Sequence, Union
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from recon.core.outputs.mesh import exposed_faces_mesh
+from .mesh import exposed_faces_mesh
 
 PathLike = Union[str, Path]
 

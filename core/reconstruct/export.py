@@ -22,13 +22,13 @@ from typing import TYPE_CHECKING, Literal, Sequence
 import cv2
 import numpy as np
 
-from recon.core.contracts.errors import DataError
-from recon.core.outputs.binvox import write_binvox
-from recon.core.outputs.mesh import exposed_faces_mesh, export_mesh, marching_cubes_mesh
-from recon.core.outputs.viewer import voxel_figure, write_html
+from ..contracts.errors import DataError
+from ..outputs.binvox import write_binvox
+from ..outputs.mesh import exposed_faces_mesh, export_mesh, marching_cubes_mesh
+from ..outputs.viewer import voxel_figure, write_html
 
 if TYPE_CHECKING:
-    from recon.core.reconstruct.pipeline import Reconstruction
+    from .pipeline import Reconstruction
 
 FORMATS: tuple[str, ...] = ("npy", "binvox", "obj", "ply", "stl", "html")
 MESH_FORMATS = ("obj", "ply", "stl")

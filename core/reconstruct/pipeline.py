@@ -18,15 +18,15 @@ from typing import Iterable, Iterator, Mapping, Optional, Sequence, Union
 import numpy as np
 import torch
 
-from recon.core.data import layout
-from recon.core.run.checkpoint import load_model, read_checkpoint
-from recon.core.run.predict import probabilities
-from recon.core.contracts.errors import DataError, ShapeError
-from recon.core.contracts.geometry import VIEW_NAMES
-from recon.core.model.builder import build_postproc
-from recon.core.model.inference import optimise_for_inference
-from recon.core.contracts.images import normalize
-from recon.core.data.images import Aspect, ImageSource, LoadedImage, fit_square, read_image
+from ..data import layout
+from ..run.checkpoint import load_model, read_checkpoint
+from ..run.predict import probabilities
+from ..contracts.errors import DataError, ShapeError
+from ..contracts.geometry import VIEW_NAMES
+from ..model.builder import build_postproc
+from ..model.inference import optimise_for_inference
+from ..contracts.images import normalize
+from ..data.images import Aspect, ImageSource, LoadedImage, fit_square, read_image
 
 ViewSource = Union[ImageSource, LoadedImage]
 ViewsLike = Union[Mapping[str, ViewSource], Sequence[ViewSource]]

@@ -22,11 +22,11 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Optional, Union
 
-from recon.core.contracts.errors import ReconError
-from recon.core.contracts.geometry import VIEW_NAMES
-from recon.core.reconstruct.export import HTML_FILE, OUTPUT_FILES, write_outputs
-from recon.core.data.images import read_image
-from recon.core.reconstruct.pipeline import ReconstructionPipeline
+from ..contracts.errors import ReconError
+from ..contracts.geometry import VIEW_NAMES
+from .export import HTML_FILE, OUTPUT_FILES, write_outputs
+from ..data.images import read_image
+from .pipeline import ReconstructionPipeline
 
 MAX_FILE_BYTES = 10 * 1024 * 1024
 MAX_FILES = len(VIEW_NAMES)

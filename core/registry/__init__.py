@@ -1,9 +1,9 @@
 """The hookspecs, the per-stage registries filled through pluggy, and building a stage by name. Internal:
 plugins reach these names through :mod:`recon.core`."""
 
-from recon.core.registry.build import build_stage
-from recon.core.registry.hookspecs import ENTRY_POINT_GROUP, hookimpl, hookspec
-from recon.core.registry.registry import (PipelineEntry, PluginEntry, Registry, Source, discover, get_registry,
+from .build import build_stage
+from .hookspecs import ENTRY_POINT_GROUP, hookimpl, hookspec
+from .registry import (PipelineEntry, PluginEntry, Registry, Source, discover, get_registry,
                                           reset_registry, suggest)
 
 __all__ = [

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Any, Mapping, Union
 
-from recon.core.contracts.nodes import StageSpec
-from recon.core.contracts.stages import Stage
-from recon.core.registry.registry import get_registry
+from ..contracts.nodes import StageSpec
+from ..contracts.stages import Stage
+from .registry import get_registry
 
 SpecLike = Union[StageSpec, Mapping[str, Any]]
 

@@ -19,10 +19,10 @@ from typing import Iterable, Optional
 
 import pluggy
 
-from recon.core.contracts.errors import PluginError
-from recon.core.contracts.stages import STAGE_BASES, Stage
-from recon.core.registry import hookspecs
-from recon.core.registry.builtins import BUILTIN_PLUGINS
+from ..contracts.errors import PluginError
+from ..contracts.stages import STAGE_BASES, Stage
+from . import hookspecs
+from .builtins import BUILTIN_PLUGINS
 
 STRICT_ENV = "RECON_STRICT_PLUGINS"
 DISABLE_AUTOLOAD_ENV = "RECON_DISABLE_PLUGIN_AUTOLOAD"

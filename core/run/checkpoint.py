@@ -18,12 +18,12 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
-from recon.core.config.loader import load_pipeline_dict
-from recon.core.config.schema import PipelineSpec
-from recon.core.contracts.errors import CheckpointError, ReconError
-from recon.core.model.builder import build_model
-from recon.core.model.reconstructor import Reconstructor
-from recon.core.registry import get_registry
+from ..config.loader import load_pipeline_dict
+from ..config.schema import PipelineSpec
+from ..contracts.errors import CheckpointError, ReconError
+from ..model.builder import build_model
+from ..model.reconstructor import Reconstructor
+from ..registry import get_registry
 
 FORMAT = "recon-checkpoint"
 VERSION = 1

@@ -10,8 +10,8 @@ import os
 from pathlib import Path
 from typing import Optional
 
-from recon.core.config.schema import PipelineSpec
-from recon.core.data.sources import DATASETS_DIR, build_source, data_hash
+from ..config.schema import PipelineSpec
+from ..data.sources import DATASETS_DIR, build_source, data_hash
 
 __all__ = ["DATASETS_DIR", "data_hash", "dataset_root", "ensure_dataset", "open_split"]
 

@@ -8,9 +8,9 @@ import os
 
 import torch
 
-from recon.core.config.schema import TrainSpec
-from recon.core.contracts.errors import PipelineError
-from recon.core.model.functional import is_channels_last_3d
+from ..config.schema import TrainSpec
+from ..contracts.errors import PipelineError
+from ..model.functional import is_channels_last_3d
 
 ALLOC_CONF = "PYTORCH_CUDA_ALLOC_CONF"
 

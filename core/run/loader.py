@@ -8,7 +8,7 @@ from typing import Any, Iterator
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from recon.core.data.dataset import collate_views
+from ..data.dataset import collate_views
 
 
 def epoch_generator(seed: int, epoch: int, rank: int = 0) -> torch.Generator:

@@ -9,11 +9,11 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from recon.core.config.schema import TrainSpec
-from recon.core.contracts.geometry import view_symmetries
-from recon.core.model.reconstructor import ReconOutput
-from recon.core.run.device import autocast
-from recon.core.run.loader import to_device
+from ..config.schema import TrainSpec
+from ..contracts.geometry import view_symmetries
+from ..model.reconstructor import ReconOutput
+from .device import autocast
+from .loader import to_device
 
 
 def forward(model: torch.nn.Module, batch: dict, train: TrainSpec, device: torch.device) -> ReconOutput:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
 
-from recon.core.contracts.errors import CheckpointError
+from ..contracts.errors import CheckpointError
 
 
 @dataclass(frozen=True)
