@@ -31,7 +31,9 @@ def _plain_conv(self, input, weight, bias):
 
 
 def _use(recon: bool) -> None:
-    layers.UpsamplingSequential.forward, layers.Conv3d._conv_forward = RECON if recon else (nn.Sequential.forward, _plain_conv)
+    layers.UpsamplingSequential.forward, layers.Conv3d._conv_forward = (
+        RECON if recon else (nn.Sequential.forward, _plain_conv)
+    )
 
 
 def _compare(name: str, run, repeats: int, rounds: int) -> None:
@@ -61,7 +63,9 @@ def main() -> None:
     model = build_model(spec)
     decoder = model.decoder
     if not isinstance(getattr(decoder, "conv", None), layers.UpsamplingSequential):
-        raise SystemExit(f"pipeline {args.pipeline!r}: its decoder ({type(decoder).__name__}) is not the conv3d decoder")
+        raise SystemExit(
+            f"pipeline {args.pipeline!r}: its decoder ({type(decoder).__name__}) is not the conv3d decoder"
+        )
     width = decoder.fc[0].in_features
     views, size = tuple(spec.data.views), spec.data.image_size
     folded = optimise_for_inference(model, torch.randn(2, len(views), 3, size, size), views).model.decoder
@@ -69,7 +73,9 @@ def main() -> None:
     for batch in (1, args.batch):
         vector = torch.randn(batch, width)
         with torch.inference_mode():
-            _compare(f"inference (batch norms folded), batch {batch}", lambda: folded(vector), args.repeats, args.rounds)
+            _compare(
+                f"inference (batch norms folded), batch {batch}", lambda: folded(vector), args.repeats, args.rounds
+            )
     decoder.train()
     vector = torch.randn(args.batch, width)
 

@@ -7,6 +7,11 @@
 # step still leaves the others' figures; the exit status is 1 when any step failed.
 # Usage: bench/gpu_check.sh [WORKDIR]   (default: a fresh temporary folder, kept for inspection)
 set -u -o pipefail
+if [[ "${1:-}" == "-h" || "${1:-}" == "--help" ]]; then  # usage: the comment above
+  echo "usage: bash $0 [WORKDIR]"
+  sed -n '2,/^set /p' "$0" | sed '$d' | sed 's/^# \{0,1\}//'
+  exit 0
+fi
 
 cd "$(dirname "$0")/.."
 work="${1:-$(mktemp -d -t recon-gpu-check-XXXXXX)}"

@@ -50,7 +50,12 @@ def main() -> None:
     spec = random_init(load_pipeline(args.pipeline))
     batch = args.batch or spec.train.batch_size
     images, target = random_views(spec, batch), random_target(spec, batch)
-    variants = {"both": (True, True), "no bn copies": (False, True), "no upsampling grad": (True, False), "neither": (False, False)}
+    variants = {
+        "both": (True, True),
+        "no bn copies": (False, True),
+        "no upsampling grad": (True, False),
+        "neither": (False, False),
+    }
     steps = {}
     for name, (bn_copies, upsampling_grad) in variants.items():
         torch.manual_seed(0)

@@ -20,8 +20,8 @@ import torch
 
 from recon.core import FusionOutput, build_model, load_pipeline
 from recon.core.bench.model import alternate, random_init, random_target, training_step
-from recon.core.run.device import fast_layout
 from recon.core.contracts.geometry import camera_to_grid, interval_volume, resample_maps
+from recon.core.run.device import fast_layout
 from recon.plugins.fusers.lift import LiftFuser, _pairwise_distances
 
 _PLAIN = {"mean": lambda v: v.mean(dim=1), "max": lambda v: v.max(dim=1).values, "min": lambda v: v.min(dim=1).values}
@@ -37,8 +37,15 @@ def plain_fusion(fuser: LiftFuser, features: torch.Tensor, views: tuple[str, ...
         aux = fuser.ray_maps(features, views)
         aux["views"] = views
         hit = torch.sigmoid(aux["hit"])
-        groups.append(torch.stack([interval_volume(hit[:, i], aux["near"][:, i], aux["far"][:, i], name, fuser.sharpness)
-                                   for i, name in enumerate(views)], dim=1)[:, :, None])
+        groups.append(
+            torch.stack(
+                [
+                    interval_volume(hit[:, i], aux["near"][:, i], aux["far"][:, i], name, fuser.sharpness)
+                    for i, name in enumerate(views)
+                ],
+                dim=1,
+            )[:, :, None]
+        )
     stats = []
     for statistic in fuser.fusion:
         if statistic == "pairs":
@@ -65,7 +72,9 @@ def main() -> None:
         raise SystemExit(f"error: {args.pipeline}'s fuser is not a lift fuser without attention")
     views, spec_in = tuple(spec.data.views), model.encoder.out_spec
     batch = args.batch or spec.train.batch_size
-    features = torch.randn(batch, len(views), spec_in.channels, *spec_in.size, generator=torch.Generator().manual_seed(0))
+    features = torch.randn(
+        batch, len(views), spec_in.channels, *spec_in.size, generator=torch.Generator().manual_seed(0)
+    )
     features.requires_grad_(True)
     upstream = torch.randn(fuser(features, views).fused.shape)
     plain_forward = functools.partial(plain_fusion, fuser)
@@ -78,8 +87,9 @@ def main() -> None:
 
     for a, b in zip(fusion_step(fuser), fusion_step(plain_forward)):  # random maps: no two views tie
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
-    fusion = alternate({"recon": lambda: fusion_step(fuser), "plain": lambda: fusion_step(plain_forward)},
-                        args.repeats, args.rounds)
+    fusion = alternate(
+        {"recon": lambda: fusion_step(fuser), "plain": lambda: fusion_step(plain_forward)}, args.repeats, args.rounds
+    )
 
     # The whole training step, as the trainer runs it (its loss and the fuser's ray terms), with
     # the fuser's forward swapped.
@@ -95,8 +105,10 @@ def main() -> None:
     step = alternate({"recon": lambda: train_step(False), "plain": lambda: train_step(True)}, args.repeats, args.rounds)
     where = f"batch {batch}, {args.threads} thread(s)"
     for what, t in (("the lift fuser forward and backward", fusion), ("a training step", step)):
-        print(f"{spec.name}, {what} at {where}: recon {t['recon'] * 1e3:.1f} ms, plain {t['plain'] * 1e3:.1f} ms, "
-              f"{t['plain'] / t['recon']:.2f}x")
+        print(
+            f"{spec.name}, {what} at {where}: recon {t['recon'] * 1e3:.1f} ms, plain {t['plain'] * 1e3:.1f} ms, "
+            f"{t['plain'] / t['recon']:.2f}x"
+        )
 
 
 if __name__ == "__main__":

@@ -24,11 +24,11 @@ import torch
 import torch.nn.functional as F
 
 from recon.core import PipelineError, ReconError
+from recon.core.contracts.geometry import ray_intervals
 from recon.core.run.checkpoint import load_model
 from recon.core.run.datasets import open_split
 from recon.core.run.loader import make_loader
 from recon.core.run.predict import forward
-from recon.core.contracts.geometry import ray_intervals
 
 
 def ray_errors(checkpoint: Path, data: Path, split: str) -> dict[str, list[tuple[float, ...]]]:
@@ -58,8 +58,16 @@ def ray_errors(checkpoint: Path, data: Path, split: str) -> dict[str, list[tuple
                     h, both = hit[b], hit[b] & grid_hit[b]
                     if h.any():  # the grid's errors where both meet the object; none (nan) if the grid misses
                         off = ((entry[b] > 1) | (exit_[b] > 1))[h].float().mean()
-                        rows[kind].append((float(entry[b][h].mean()), float(exit_[b][h].mean()), float(off), float(wrong[b]),
-                                           float(grid_entry[b][both].mean()), float(grid_exit[b][both].mean())))
+                        rows[kind].append(
+                            (
+                                float(entry[b][h].mean()),
+                                float(exit_[b][h].mean()),
+                                float(off),
+                                float(wrong[b]),
+                                float(grid_entry[b][both].mean()),
+                                float(grid_exit[b][both].mean()),
+                            )
+                        )
     return rows
 
 
@@ -76,8 +84,10 @@ def main() -> None:
     except ReconError as e:  # a bad checkpoint, dataset or split: the message, not a traceback
         sys.exit(f"error: {e}")
     rows["all"] = [r for kind in sorted(rows) for r in rows[kind]]
-    print(f"{'kind':10s} {'entry':>6s} {'exit':>6s} {'off>1':>6s} {'hit':>7s} {'grid entry':>11s} {'grid exit':>10s}"
-          "   (voxels of the lifted grid; shares)")
+    print(
+        f"{'kind':10s} {'entry':>6s} {'exit':>6s} {'off>1':>6s} {'hit':>7s} {'grid entry':>11s} {'grid exit':>10s}"
+        "   (voxels of the lifted grid; shares)"
+    )
     for kind, values in sorted(rows.items(), key=lambda kv: (kv[0] == "all", kv[0])):
         a = np.nanmean(np.asarray(values), axis=0)
         print(f"{kind:10s} {a[0]:6.2f} {a[1]:6.2f} {a[2]:6.3f} {a[3]:7.4f} {a[4]:11.2f} {a[5]:10.2f}")

@@ -15,25 +15,48 @@ reconstruction) load on first use, so importing a plugin stays cheap.
 
 from importlib import import_module
 
-from .contracts.errors import (CheckpointError, DataError, PipelineError, PluginError, ReconError,
-                                         ShapeError)
-from .contracts.features import FeatureSpec
-from .contracts.geometry import (VIEW_NAMES, ViewError, as_seen_from, check_views, grid_to_camera,
-                                           hull_intervals, interval_volume, lift, no_camera_message, opposite_view,
-                                           ray_intervals, resample_maps, resize_mask, visual_hull, without_camera)
-from .contracts.images import IMAGENET_MEAN, IMAGENET_STD, denormalize, normalize
-from .contracts.nodes import StageSpec
-from .contracts.stages import (BuildContext, DatasetSource, Decoder, Encoder, FusionOutput, Fuser, Loss,
-                                         Params, PostProcessor, Stage)
-from .registry import ENTRY_POINT_GROUP, build_stage, get_registry, hookimpl, reset_registry
 from .config.data import DataSpec
 from .config.loader import dump_pipeline, load_pipeline, load_pipeline_dict
 from .config.schema import PipelineSpec
+from .contracts.errors import CheckpointError, DataError, PipelineError, PluginError, ReconError, ShapeError
+from .contracts.features import FeatureSpec
+from .contracts.geometry import (
+    VIEW_NAMES,
+    ViewError,
+    as_seen_from,
+    check_views,
+    grid_to_camera,
+    hull_intervals,
+    interval_volume,
+    lift,
+    no_camera_message,
+    opposite_view,
+    ray_intervals,
+    resample_maps,
+    resize_mask,
+    visual_hull,
+    without_camera,
+)
+from .contracts.images import IMAGENET_MEAN, IMAGENET_STD, denormalize, normalize
+from .contracts.nodes import StageSpec
+from .contracts.stages import (
+    BuildContext,
+    DatasetSource,
+    Decoder,
+    Encoder,
+    Fuser,
+    FusionOutput,
+    Loss,
+    Params,
+    PostProcessor,
+    Stage,
+)
 from .model.builder import PostprocChain, build_loss, build_model, build_postproc
-from .model.functional import fold_children, soft_overlap, unfold_children, upsampled
+from .model.functional import soft_overlap, unfold_children, upsampled
 from .model.layers import Conv3d, UpsamplingSequential
 from .model.reconstructor import ReconOutput, Reconstructor
 from .outputs.binvox import Binvox, read_binvox, write_binvox
+from .registry import ENTRY_POINT_GROUP, build_stage, get_registry, hookimpl, reset_registry
 
 __version__ = "0.1.0"
 
@@ -67,7 +90,7 @@ __all__ = [
     # models
     "PostprocChain", "ReconOutput", "Reconstructor", "build_loss", "build_model", "build_postproc", "load_model",
     # layers and weights for plugins
-    "Conv3d", "UpsamplingSequential", "fold_children", "soft_overlap", "unfold_children", "upsampled", "load_into",
+    "Conv3d", "UpsamplingSequential", "soft_overlap", "unfold_children", "upsampled", "load_into",
     "load_state_dict_file", "torchvision_weights",
     # views, cameras and grids
     "VIEW_NAMES", "as_seen_from", "check_views", "grid_to_camera", "hull_intervals", "interval_volume", "lift",

@@ -1,9 +1,14 @@
-"""Shared test settings: small thread counts and the location of ../shared fixtures."""
+"""Shared test settings and fixtures: small thread counts, the ../shared fixtures, a tiny dataset and a tiny run.
+
+The tiny dataset and run live under pytest's session base folder and are made once a session.
+"""
 
 from pathlib import Path
 
 import pytest
 import torch
+
+from support import tiny_spec
 
 torch.set_num_threads(2)
 
@@ -16,3 +21,22 @@ def shared_fixtures() -> Path:
     if not path.is_dir():
         pytest.skip(f"the shared fixtures are not here ({path}): run the tests from a checkout beside ../shared")
     return path
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tmp_path_factory) -> Path:
+    from recon.core.run.datasets import ensure_dataset
+
+    root = tmp_path_factory.getbasetemp() / "recon-tiny-data"
+    return ensure_dataset(tiny_spec(), root, progress=False)
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory, tiny_data) -> Path:
+    """A finished two-epoch run folder (not evaluated)."""
+    from recon.core.engine.train import start
+
+    root = tmp_path_factory.getbasetemp() / "recon-tiny-run"
+    if not (root / "checkpoints" / "best.pt").is_file():
+        start(tiny_spec(), tiny_data, root, quiet=True).fit()
+    return root

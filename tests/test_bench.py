@@ -11,7 +11,7 @@ from recon.core import build_model, load_pipeline
 from recon.core.cli import main
 from recon.core.model.inference import fold_batchnorm, optimise_for_inference
 
-from test_train_support import TINY
+from support import TINY
 
 
 def test_bench_emits_every_figure_as_json(capsys):

@@ -25,7 +25,9 @@ def test_compare_formats(tmp_path):
     assert [r["iou"] for r in rows] == [0.7, 0.8]
     assert [r["turns"] for r in rows] == [1, 8]  # a report without turns averaged over none
     markdown = render(rows, "markdown").splitlines()
-    assert markdown[0].startswith("| run | pipeline | samples | turns |") and "IoU" in markdown[0] and len(markdown) == 4
+    assert (
+        markdown[0].startswith("| run | pipeline | samples | turns |") and "IoU" in markdown[0] and len(markdown) == 4
+    )
     assert "| 0.7000 |" in markdown[2] and "| - |" in markdown[2]  # undefined Chamfer shows as "-"
     table = list(csv.DictReader(io.StringIO(render(rows, "csv"))))
     assert table[1]["iou"] == "0.8" and table[0]["chamfer_l1"] == "" and table[0]["all_full_iou"] == "0.2"
@@ -35,7 +37,9 @@ def test_compare_formats(tmp_path):
 
 def test_compare_cli_writes_a_file_and_names_a_missing_report(tmp_path, capsys):
     a, b = _run(tmp_path, "a", 0.7), _run(tmp_path, "b", 0.8)
-    assert main(["compare", str(a), str(b / "report.json"), "--format", "markdown", "--out", str(tmp_path / "t.md")]) == 0
+    assert (
+        main(["compare", str(a), str(b / "report.json"), "--format", "markdown", "--out", str(tmp_path / "t.md")]) == 0
+    )
     assert (tmp_path / "t.md").read_text().count("\n") == 4
     (tmp_path / "empty").mkdir()
     assert main(["compare", str(a), str(tmp_path / "empty")]) == 2

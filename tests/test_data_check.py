@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
-from recon.core.data import check_dataset, generate_dataset
 from recon.core.cli.data import register
 from recon.core.contracts.errors import DataError, ReconError
+from recon.core.data import check_dataset, generate_dataset
 
 
 @pytest.fixture(scope="module")

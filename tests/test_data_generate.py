@@ -10,17 +10,21 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from recon.core.data import generate_dataset
-from recon.core.data import layout
+from recon.core.config.data import SHAPE_KINDS, DataSpec
+from recon.core.contracts.errors import PipelineError
+from recon.core.contracts.geometry import (
+    VIEW_NAMES,
+    project_mask,
+    resize_mask,
+    world_to_image,
+)
+from recon.core.data import generate_dataset, layout
 from recon.core.data.generator import Settings, generate_sample
 from recon.core.data.points import surface_mesh
 from recon.core.data.pose import Pose, random_pose
 from recon.core.data.render import random_appearance, render_view
 from recon.core.data.shapes import random_shape
-from recon.core.config.data import SHAPE_KINDS, DataSpec
 from recon.core.data.voxelize import voxelize_exact
-from recon.core.contracts.errors import PipelineError
-from recon.core.contracts.geometry import VIEW_NAMES, project_mask, resize_mask, world_to_image
 
 TINY = dict(samples=6, resolution=16, image_size=32)
 

@@ -9,10 +9,17 @@ import numpy as np
 import pytest
 import torch
 
-from recon.core import IMAGENET_MEAN, IMAGENET_STD, MultiViewDataset, collate_views, denormalize, generate_dataset
+from recon.core import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    MultiViewDataset,
+    collate_views,
+    denormalize,
+    generate_dataset,
+)
 from recon.core.config.data import AugmentSpec
-from recon.core.data import layout
 from recon.core.contracts.errors import DataError
+from recon.core.data import layout
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +47,9 @@ def test_item_shapes_dtypes_and_normalisation(root):
     raw = layout.read_png(root, item["id"], "left.png", True)
     expected = (raw / 255.0 - np.array(IMAGENET_MEAN)) / np.array(IMAGENET_STD)
     assert np.allclose(item["images"][1].permute(1, 2, 0).numpy(), expected, atol=1e-5)
-    assert torch.allclose(denormalize(item["images"][1]) * 255, torch.from_numpy(raw).permute(2, 0, 1).float(), atol=1e-3)
+    assert torch.allclose(
+        denormalize(item["images"][1]) * 255, torch.from_numpy(raw).permute(2, 0, 1).float(), atol=1e-3
+    )
     assert np.array_equal(item["masks"][4].numpy(), layout.read_png(root, item["id"], "top_mask.png", False) == 255)
 
 
@@ -78,9 +87,16 @@ def test_a_dataset_from_another_tool_loads(copy):
 
 
 def test_augmentation_changes_training_images_only(root):
-    spec = AugmentSpec.model_validate({"color_jitter": {"p": 1.0}, "rotation": {"p": 1.0, "degrees": 20},
-                                       "background_swap": {"p": 1.0}, "erasing": {"p": 1.0},
-                                       "resized_crop": {"p": 1.0}, "affine": {"p": 1.0}})
+    spec = AugmentSpec.model_validate(
+        {
+            "color_jitter": {"p": 1.0},
+            "rotation": {"p": 1.0, "degrees": 20},
+            "background_swap": {"p": 1.0},
+            "erasing": {"p": 1.0},
+            "resized_crop": {"p": 1.0},
+            "affine": {"p": 1.0},
+        }
+    )
     plain = MultiViewDataset(root, "train")
     train = MultiViewDataset(root, "train", augment=spec)
     torch.manual_seed(0)
@@ -100,7 +116,8 @@ def test_background_swap_keeps_the_object(root):
     raw = torch.from_numpy(np.stack([layout.read_png(root, item["id"], f"{v}.png", True) for v in item["views"]]))
     raw = raw.permute(0, 3, 1, 2)
     out, masks = Augmenter(AugmentSpec.model_validate({"background_swap": {"p": 1.0, "kinds": ["checks"]}}))(
-        raw, item["masks"], torch.Generator().manual_seed(1))
+        raw, item["masks"], torch.Generator().manual_seed(1)
+    )
     inside = item["masks"][:, None].expand_as(raw)
     assert torch.equal(out[inside], raw[inside]) and torch.equal(masks, item["masks"])
     assert not torch.equal(out[~inside], raw[~inside])
@@ -129,11 +146,14 @@ def test_symmetries_turn_views_voxels_and_points_together(root):
         return grid[tuple(index.T)].mean()
 
     def agreement(grid, masks, views):
-        return [(project_mask(grid, v) == resize_mask(masks[i].numpy(), grid.shape[0])).mean() for i, v in enumerate(views)]
+        return [
+            (project_mask(grid, v) == resize_mask(masks[i].numpy(), grid.shape[0])).mean() for i, v in enumerate(views)
+        ]
 
     plain = MultiViewDataset(root, "train", load_points=True)
-    turned = MultiViewDataset(root, "train", augment=AugmentSpec.model_validate({"symmetries": {"p": 1.0}}),
-                              load_points=True)
+    turned = MultiViewDataset(
+        root, "train", augment=AugmentSpec.model_validate({"symmetries": {"p": 1.0}}), load_points=True
+    )
     torch.manual_seed(0)
     items = [turned[i % len(turned)] for i in range(16)]
     moved = 0
@@ -143,8 +163,10 @@ def test_symmetries_turn_views_voxels_and_points_together(root):
         grid = item["voxels"].numpy() > 0.5
         moved += not torch.equal(item["voxels"], before["voxels"])
         # The masks the renderer drew agree with the turned grid as well as the originals with theirs.
-        assert min(agreement(grid, item["masks"], item["views"])) >= \
-            min(agreement(before["voxels"].numpy() > 0.5, before["masks"], before["views"])) - 1e-9
+        assert (
+            min(agreement(grid, item["masks"], item["views"]))
+            >= min(agreement(before["voxels"].numpy() > 0.5, before["masks"], before["views"])) - 1e-9
+        )
         # The surface points fall in occupied voxels of the turned grid as often as in the original's.
         assert on_grid(grid, item["points"]) == on_grid(before["voxels"].numpy() > 0.5, before["points"]) > 0.3
         assert sorted(item["images"].flatten().tolist()) == sorted(before["images"].flatten().tolist())
@@ -163,13 +185,16 @@ def test_augment_spec_rejects_typos():
         AugmentSpec.model_validate({"rotaton": {"p": 1}})
 
 
-@pytest.mark.parametrize("name, damage, expected", [
-    ("front.png", "truncate", "truncated or not an image"),
-    ("left_mask.png", "delete", "is missing"),
-    ("voxels.npy", "garbage", "not a readable .npy"),
-    ("pointcloud.npy", "wrong", "has shape"),
-    ("meta.json", "garbage", "not valid JSON"),
-])
+@pytest.mark.parametrize(
+    "name, damage, expected",
+    [
+        ("front.png", "truncate", "truncated or not an image"),
+        ("left_mask.png", "delete", "is missing"),
+        ("voxels.npy", "garbage", "not a readable .npy"),
+        ("pointcloud.npy", "wrong", "has shape"),
+        ("meta.json", "garbage", "not valid JSON"),
+    ],
+)
 def test_missing_or_corrupt_files_name_sample_and_file(copy, name, damage, expected):
     ds = MultiViewDataset(copy, "train")
     sid = ds.ids[0]

@@ -68,7 +68,9 @@ def test_two_processes_give_the_weights_of_one_with_twice_the_batch(runs):
     assert a.keys() == b.keys()
     for name in a:
         torch.testing.assert_close(b[name], a[name], rtol=1e-5, atol=1e-6, msg=name)
-    (ma,), (mb,) = ([json.loads(line) for line in (r / "metrics.jsonl").read_text().splitlines()] for r in (single, ddp))
+    (ma,), (mb,) = (
+        [json.loads(line) for line in (r / "metrics.jsonl").read_text().splitlines()] for r in (single, ddp)
+    )
     assert mb["loss"] == pytest.approx(ma["loss"], rel=1e-5)  # all-reduced: the mean over both processes' samples
     assert mb["val_iou"] == pytest.approx(ma["val_iou"], abs=1e-4)  # sharded val, summed back together
 
@@ -90,7 +92,9 @@ def test_the_processes_share_one_epoch_order():
     start = 8  # global samples already done: two steps of 2 processes x batch 2
     parts = [EpochOrder(17, seed=3, epoch=2, start=start, rank=r, world=2).order for r in range(2)]
     for k in range(2):  # step k of both processes together is the single process's batch of 4
-        assert sorted(parts[0][2 * k:2 * k + 2] + parts[1][2 * k:2 * k + 2]) == sorted(whole[start + 4 * k:start + 4 * k + 4])
+        assert sorted(parts[0][2 * k : 2 * k + 2] + parts[1][2 * k : 2 * k + 2]) == sorted(
+            whole[start + 4 * k : start + 4 * k + 4]
+        )
 
 
 def test_nproc_refuses_nonsense(capsys):
@@ -132,7 +136,16 @@ def test_the_training_loader_pins_memory_on_cuda(lift_data):
 @pytest.mark.cuda
 @pytest.mark.skipif(torch.cuda.device_count() < 2, reason="needs two CUDA GPUs")
 def test_nccl_ddp_on_two_gpus(lift_data, tmp_path):
-    r = _recon("run", "recon_lift_cpu", "--nproc", "2", "--data", str(lift_data), "--out", str(tmp_path / "run"),
-               *_sets("train.batch_size=2", "train.device=cuda", "train.amp=true"))
+    r = _recon(
+        "run",
+        "recon_lift_cpu",
+        "--nproc",
+        "2",
+        "--data",
+        str(lift_data),
+        "--out",
+        str(tmp_path / "run"),
+        *_sets("train.batch_size=2", "train.device=cuda", "train.amp=true"),
+    )
     assert r.returncode == 0, r.stderr
     assert "2 processes (cuda)" in r.stderr and (tmp_path / "run" / "report.json").is_file()

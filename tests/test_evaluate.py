@@ -13,8 +13,6 @@ from recon.core.evaluation import evaluate as ev
 from recon.core.evaluation.metrics import iou
 from recon.core.evaluation.thresholds import choose_threshold
 
-from test_train_support import tiny_data, tiny_run  # noqa: F401 (fixtures)
-
 REQUIRED = ("iou", "voxel_accuracy", "chamfer_l1", "chamfer_l2", "fscore_1pct", "precision_occupied",
             "recall_occupied", "f1_occupied", "confusion", "per_kind", "threshold", "samples")
 

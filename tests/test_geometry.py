@@ -7,9 +7,25 @@ import pytest
 import torch
 
 from recon.core.contracts.geometry import (
-    VIEW_NAMES, ViewError, as_seen_from, camera_to_grid, check_views, extrude, grid_to_camera, interval_volume, project_mask,
-    hull_intervals, opposite_view, ray_intervals, view_symmetries, visual_hull, world_to_image, voxel_centres,
+    VIEW_NAMES,
+    ViewError,
+    as_seen_from,
+    camera_to_grid,
+    check_views,
+    extrude,
+    grid_to_camera,
+    hull_intervals,
+    interval_volume,
+    opposite_view,
+    project_mask,
+    ray_intervals,
+    view_symmetries,
+    visual_hull,
+    voxel_centres,
+    world_to_image,
 )
+
+from support import solid_ball
 
 
 @pytest.fixture
@@ -79,11 +95,6 @@ def test_check_views_errors():
         check_views([])
 
 
-def solid_ball(r, centre=(0.0, 0.1, -0.05), radius=0.3):
-    x, y, z = np.moveaxis(voxel_centres(r), -1, 0)
-    return (x - centre[0]) ** 2 + (y - centre[1]) ** 2 + (z - centre[2]) ** 2 < radius ** 2
-
-
 def test_ray_intervals_of_a_convex_object_intersect_to_the_object():
     ball = solid_ball(16)
     voxels = torch.from_numpy(ball)[None]
@@ -141,7 +152,8 @@ def test_hull_intervals_are_the_rays_through_the_visual_hull_and_bound_the_objec
     # A box's silhouettes fix it: its hull's intervals are its own.
     box = torch.zeros(16, 16, 16, dtype=torch.bool)
     box[2:9, 5:14, 3:7] = True
-    _, near, far = hull_intervals(torch.stack([torch.from_numpy(project_mask(box.numpy(), v)) for v in VIEW_NAMES]), VIEW_NAMES)
+    masks = torch.stack([torch.from_numpy(project_mask(box.numpy(), v)) for v in VIEW_NAMES])
+    _, near, far = hull_intervals(masks, VIEW_NAMES)
     for i, view in enumerate(VIEW_NAMES):
         _, box_near, box_far = ray_intervals(box, view)
         torch.testing.assert_close((near[i], far[i]), (box_near, box_far))
@@ -173,6 +185,7 @@ def test_a_turned_sample_is_what_the_renderer_draws_of_the_turned_scene():
     from recon.core.data.pose import Pose
     from recon.core.data.render import random_appearance, render_view
     from recon.core.data.shapes import random_shape
+
     rng = np.random.default_rng(3)
     shape, look = random_shape("prism", rng), random_appearance(rng)
     angle = rng.uniform(0, np.pi)
@@ -194,8 +207,14 @@ def test_a_turned_sample_is_what_the_renderer_draws_of_the_turned_scene():
         rotations += 1
         half = np.arctan2(matrix[1, 0], matrix[0, 0]) / 2  # a turn about z
         w, x, y, z = pose.quaternion
-        q = np.array([np.cos(half) * w - np.sin(half) * z, np.cos(half) * x - np.sin(half) * y,
-                      np.cos(half) * y + np.sin(half) * x, np.cos(half) * z + np.sin(half) * w])
+        q = np.array(
+            [
+                np.cos(half) * w - np.sin(half) * z,
+                np.cos(half) * x - np.sin(half) * y,
+                np.cos(half) * y + np.sin(half) * x,
+                np.cos(half) * z + np.sin(half) * w,
+            ]
+        )
         turned_pose = Pose(q, pose.scale, matrix @ pose.translation)
         np.testing.assert_allclose(turned_pose.rotation, matrix @ pose.rotation, atol=1e-12)
         turned_look = dataclasses.replace(look, light=tuple(matrix @ np.asarray(look.light)))

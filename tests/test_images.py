@@ -1,7 +1,5 @@
 """Reading a person's images: formats, bit depths, alpha, aspect, and every way a file can be bad."""
 
-import struct
-import zlib
 
 import cv2
 import numpy as np
@@ -10,6 +8,8 @@ import pytest
 from recon.core import DataError
 from recon.core.data import images
 from recon.core.data.images import ALPHA_BACKGROUND, fit_square, read_image
+
+from support import png_claiming
 
 
 def write(path, array):
@@ -118,14 +118,6 @@ def test_missing_file_and_folder(tmp_path):
         read_image(tmp_path / "nope.png")
     with pytest.raises(DataError, match="is a folder"):
         read_image(tmp_path)
-
-
-def png_claiming(width: int, height: int) -> bytes:
-    """A PNG whose header says ``width`` x ``height`` (with a valid CRC), followed by a tiny image's data."""
-    small = cv2.imencode(".png", np.zeros((2, 2), np.uint8))[1].tobytes()
-    ihdr = struct.pack(">II", width, height) + small[24:29]
-    chunk = b"IHDR" + ihdr
-    return small[:8] + struct.pack(">I", 13) + chunk + struct.pack(">I", zlib.crc32(chunk)) + small[33:]
 
 
 @pytest.mark.parametrize("side, message", [

@@ -7,7 +7,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from recon.core import BuildContext, Conv3d, FeatureSpec, PipelineError, UpsamplingSequential, build_stage
+from recon.core import (
+    BuildContext,
+    Conv3d,
+    FeatureSpec,
+    PipelineError,
+    UpsamplingSequential,
+    build_stage,
+)
 from recon.core.model import layers
 
 

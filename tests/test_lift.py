@@ -5,14 +5,28 @@ import numpy as np
 import pytest
 import torch
 
-from recon.core import BuildContext, FeatureSpec, PipelineError, Reconstructor, ShapeError, build_model, build_stage, load_pipeline
-from recon.core.contracts.geometry import (VIEW_NAMES, VIEWS, extrude, hull_intervals, interval_volume, lift, ray_intervals, sampling_grid,
-                                 visual_hull)
-from recon.core.model.functional import fold_children, unfold_children
+from recon.core import (
+    BuildContext,
+    FeatureSpec,
+    PipelineError,
+    ShapeError,
+    build_model,
+    build_stage,
+    load_pipeline,
+)
+from recon.core.contracts.geometry import (
+    VIEW_NAMES,
+    VIEWS,
+    extrude,
+    hull_intervals,
+    lift,
+    ray_intervals,
+    sampling_grid,
+    visual_hull,
+)
 from recon.plugins.fusers.lift import _CARVED_AT_ZERO
 
-from test_geometry import solid_ball
-from test_train_support import TINY, tiny_data  # noqa: F401 (fixture)
+from support import TINY, solid_ball
 
 RNG = np.random.default_rng(0)
 
@@ -42,7 +56,11 @@ def test_lifting_one_mask_is_its_extrusion(view):
 @pytest.mark.parametrize("resolution", [16, 32])
 def test_min_over_the_five_masks_is_the_visual_hull_exactly(resolution):
     masks = random_masks(VIEW_NAMES, resolution)
-    fused = lift_fuser(size=resolution, resolution=resolution, fusion=["min"]).forward(as_maps(masks, VIEW_NAMES), VIEW_NAMES).fused
+    fused = (
+        lift_fuser(size=resolution, resolution=resolution, fusion=["min"])
+        .forward(as_maps(masks, VIEW_NAMES), VIEW_NAMES)
+        .fused
+    )
     np.testing.assert_array_equal(fused[0, 0].numpy() > 0.5, visual_hull(masks, resolution))
     assert set(np.unique(fused.numpy())) <= {0.0, 1.0}
 
@@ -68,7 +86,9 @@ def test_a_map_finer_than_the_grid_is_sampled_at_the_voxel_centres():
 
 
 @pytest.mark.parametrize("view", VIEW_NAMES)
-@pytest.mark.parametrize("size, r, mode", [(16, 16, "bilinear"), (24, 8, "bilinear"), (6, 16, "bilinear"), (4, 16, "nearest")])
+@pytest.mark.parametrize(
+    "size, r, mode", [(16, 16, "bilinear"), (24, 8, "bilinear"), (6, 16, "bilinear"), (4, 16, "nearest")]
+)
 def test_lift_samples_the_points_of_sampling_grid(view, size, r, mode):
     # The broadcast is the geometry's shortcut; grid_sample at the voxel centres' projections is
     # its definition, for any camera.
@@ -81,7 +101,11 @@ def test_lift_samples_the_points_of_sampling_grid(view, size, r, mode):
 def test_a_map_coarser_than_the_grid_is_upsampled():
     masks = random_masks(VIEW_NAMES, 8)
     fine = {v: np.kron(m, np.ones((4, 4), dtype=bool)) for v, m in masks.items()}
-    fused = lift_fuser(size=8, resolution=32, fusion=["min"], sampling="nearest").forward(as_maps(masks, VIEW_NAMES), VIEW_NAMES).fused
+    fused = (
+        lift_fuser(size=8, resolution=32, fusion=["min"], sampling="nearest")
+        .forward(as_maps(masks, VIEW_NAMES), VIEW_NAMES)
+        .fused
+    )
     np.testing.assert_array_equal(fused[0, 0].numpy() > 0.5, visual_hull(fine, 32))
 
 
@@ -115,7 +139,11 @@ def test_lifted_volumes_are_strided_views_of_their_maps():
 def _plain_statistics(features, views, fusion, r):
     """The statistics as autograd composes them: the views stacked, reduced over."""
     stacked = torch.stack([lift(features[:, i], name, r) for i, name in enumerate(views)], dim=1)
-    reduce = {"min": lambda v: v.min(dim=1).values, "max": lambda v: v.max(dim=1).values, "mean": lambda v: v.mean(dim=1)}
+    reduce = {
+        "min": lambda v: v.min(dim=1).values,
+        "max": lambda v: v.max(dim=1).values,
+        "mean": lambda v: v.mean(dim=1),
+    }
     return torch.cat([reduce[s](stacked) for s in fusion], dim=1)
 
 
@@ -125,8 +153,10 @@ def test_fused_statistics_and_their_gradients_are_autograds(fusion):
     features = torch.randn(2, 5, 3, 8, 8, requires_grad=True)
     upstream = torch.randn(2, 3 * len(fusion), 8, 8, 8)
     results = []
-    for fn in (lambda: lift_fuser(map_channels=3, size=8, resolution=8, fusion=fusion)(features, VIEW_NAMES).fused,
-               lambda: _plain_statistics(features, VIEW_NAMES, fusion, 8)):
+    for fn in (
+        lambda: lift_fuser(map_channels=3, size=8, resolution=8, fusion=fusion)(features, VIEW_NAMES).fused,
+        lambda: _plain_statistics(features, VIEW_NAMES, fusion, 8),
+    ):
         features.grad = None
         out = fn()
         (out * upstream).sum().backward()
@@ -144,7 +174,7 @@ def test_views_that_tie_each_get_the_gradient_of_their_minimum():
 
 
 @pytest.mark.parametrize("intervals", [False, True])
-@pytest.mark.parametrize("fusion", [["min", "pairs", "mean", "max"], ["views", "max", "pairs"]])
+@pytest.mark.parametrize("fusion", [["min", "pairs", "mean", "max"], ["pairs", "max"]])
 def test_the_projection_is_the_1x1x1_convolution_of_the_statistics_in_their_order(intervals, fusion):
     torch.manual_seed(0)
     features = torch.randn(2, 5, 5, 8, 8)
@@ -169,7 +199,11 @@ def test_unet2d_map_size(stride, size, expected):
 
 def test_unet2d_refuses_a_stride_beyond_its_levels():
     with pytest.raises(Exception, match="power of two up to 4"):
-        build_stage("encoder", {"type": "unet2d", "params": {"channels": [8, 8, 8], "stride": 8}}, BuildContext(VIEW_NAMES, 32, 16))
+        build_stage(
+            "encoder",
+            {"type": "unet2d", "params": {"channels": [8, 8, 8], "stride": 8}},
+            BuildContext(VIEW_NAMES, 32, 16),
+        )
 
 
 @pytest.mark.parametrize("upsample", ["shuffle", "trilinear"])
@@ -195,16 +229,6 @@ def test_shuffle_puts_each_voxels_children_under_it():
     assert (logits[::2, ::2, ::2] == 1).all() and logits.sum() == 8**3
 
 
-@pytest.mark.parametrize("kernel", [1, 3])
-def test_the_shuffle_heads_kernel_sets_which_voxels_children_it_reads(kernel):
-    ctx = BuildContext(VIEW_NAMES, 32, 16, FeatureSpec("volume", 2, (8,)))
-    dec = build_stage("decoder", {"type": "unet3d", "params": {"channels": [2], "head_kernel": kernel}}, ctx).eval()
-    head_input = torch.randn(1, 2, 8, 8, 8, requires_grad=True)
-    dec.head(head_input)[0, :, 4, 4, 4].sum().backward()  # the 8 children of voxel (4, 4, 4)
-    read = head_input.grad.abs().sum(dim=(0, 1)) > 0
-    assert read.sum() == kernel**3 and read[4, 4, 4] and read[3:6, 3:6, 3:6].sum() == kernel**3
-
-
 @pytest.mark.parametrize("depth", [1, 2])
 def test_unet3d_depth_sets_how_far_each_voxel_reads(depth):
     # One level, a 1x1x1 head: each output voxel reads the input within depth voxels of its own.
@@ -217,14 +241,16 @@ def test_unet3d_depth_sets_how_far_each_voxel_reads(depth):
     dec(fused)[0, 8, 8, 8].backward()
     read = fused.grad.abs().sum(dim=(0, 1)) > 0
     side = 2 * depth + 1
-    assert read.sum() == side**3 and read[8 - depth:9 + depth, 8 - depth:9 + depth, 8 - depth:9 + depth].all()
+    assert read.sum() == side**3 and read[8 - depth : 9 + depth, 8 - depth : 9 + depth, 8 - depth : 9 + depth].all()
 
 
-@pytest.mark.parametrize("side, params, match", [
-    (12, {}, "divided by a power of two"),
-    (16, {"channels": [4] * 6}, "divisible by 32"),
-    (8, {"upsample": "trilinear", "head_kernel": 3}, "head_kernel sets the shuffle head's kernel; with upsample 'trilinear'"),
-])
+@pytest.mark.parametrize(
+    "side, params, match",
+    [
+        (12, {}, "divided by a power of two"),
+        (16, {"channels": [4] * 6}, "divisible by 32"),
+    ],
+)
 def test_unet3d_refuses_shapes_it_cannot_serve(side, params, match):
     ctx = BuildContext(VIEW_NAMES, 32, 16, FeatureSpec("volume", 3, (side,)))
     with pytest.raises(PipelineError, match=match):
@@ -233,8 +259,15 @@ def test_unet3d_refuses_shapes_it_cannot_serve(side, params, match):
 
 @pytest.mark.parametrize("name", ["recon_lift_cpu", "recon_lift"])
 def test_lift_pipelines_train_a_step_at_tiny_size(name):
-    spec = load_pipeline(name, ["data.image_size=32", "data.resolution=32", "model.fuser.params.resolution=16",
-                                "model.decoder.params.resolution=32"])
+    spec = load_pipeline(
+        name,
+        [
+            "data.image_size=32",
+            "data.resolution=32",
+            "model.fuser.params.resolution=16",
+            "model.decoder.params.resolution=32",
+        ],
+    )
     model = build_model(spec)
     images = torch.randn(2, 5, 3, 32, 32)
     logits = model(images).logits
@@ -244,16 +277,28 @@ def test_lift_pipelines_train_a_step_at_tiny_size(name):
     if model.fuser.any_views:  # trained on five views, it serves two in another order
         assert model(images[:, [4, 0]], ("top", "front")).logits.shape == (2, 32, 32, 32)
     else:  # photo-consistency has a channel for each pair of its own views
-        with pytest.raises(ShapeError, match="serves exactly the views it was trained on, in order: front, left, right, back, top"):
+        with pytest.raises(
+            ShapeError, match="serves exactly the views it was trained on, in order: front, left, right, back, top"
+        ):
             model(images[:, [4, 0]], ("top", "front"))
     assert name != "recon_lift" or model.fuser.any_views
 
 
 def test_learned_hull_trains_a_step_from_masks():
-    spec = load_pipeline("learned_hull_cpu", ["data.image_size=32", "data.resolution=32", "model.encoder.params.size=16",
-                                              "model.fuser.params.resolution=16", "model.decoder.params.resolution=32"])
+    spec = load_pipeline(
+        "learned_hull_cpu",
+        [
+            "data.image_size=32",
+            "data.resolution=32",
+            "model.encoder.params.size=16",
+            "model.fuser.params.resolution=16",
+            "model.decoder.params.resolution=32",
+        ],
+    )
     model = build_model(spec)
-    masks = torch.from_numpy(np.stack([np.stack(list(random_masks(VIEW_NAMES, 32).values())) for _ in range(2)])).float()
+    masks = torch.from_numpy(
+        np.stack([np.stack(list(random_masks(VIEW_NAMES, 32).values())) for _ in range(2)])
+    ).float()
     logits = model(torch.randn(2, 5, 3, 32, 32), masks=masks).logits
     assert logits.shape == (2, 32, 32, 32)
     logits.mean().backward()
@@ -326,9 +371,15 @@ def test_opposite_exits_are_read_off_the_opposite_views_entries():
         torch.testing.assert_close(fuser(picked, views).aux["far"], own(picked, views).aux["far"])
 
 
-def test_opposite_exits_need_intervals():
-    with pytest.raises(PipelineError, match=r"params.exits: .* intervals is false"):
-        lift_fuser(map_channels=3, exits="opposite")
+def test_settings_that_need_another_are_refused_by_the_params():
+    with pytest.raises(
+        PipelineError,
+        match=r"model.fuser.params\n.*exits sets where the intervals' rays leave the object, "
+        "and intervals is false",
+    ):
+        load_pipeline("recon_lift_cpu", ["model.fuser.params.intervals=false"])
+    with pytest.raises(PipelineError, match="pair_channels sets how pairs compare, and fusion has no 'pairs'"):
+        load_pipeline("recon_lift_cpu", ["model.fuser.params.fusion=[min, max]"])
 
 
 def test_wrong_intervals_cost_and_teach_the_encoder_maps():
@@ -358,8 +409,16 @@ def test_intervals_need_three_encoder_channels():
 
 
 def test_a_pipeline_with_intervals_adds_their_terms_to_its_losses():
-    spec = load_pipeline("recon_lift_cpu", ["data.image_size=32", "data.resolution=32", "model.fuser.params.resolution=16",
-                                            "model.decoder.params.resolution=32", "model.fuser.params.intervals=true"])
+    spec = load_pipeline(
+        "recon_lift_cpu",
+        [
+            "data.image_size=32",
+            "data.resolution=32",
+            "model.fuser.params.resolution=16",
+            "model.decoder.params.resolution=32",
+            "model.fuser.params.intervals=true",
+        ],
+    )
     model = build_model(spec)
     out = model(torch.randn(2, 5, 3, 32, 32))
     losses = model.auxiliary_losses(out, torch.cat([ball_grid(32)] * 2))
@@ -367,9 +426,19 @@ def test_a_pipeline_with_intervals_adds_their_terms_to_its_losses():
     encoder_grads = [p.grad for p in model.encoder.parameters()]
     assert all(g is not None and g.abs().sum() > 0 for g in encoder_grads[-2:])
     # Without intervals there is nothing to add.
-    plain = build_model(load_pipeline("recon_lift_cpu", ["data.image_size=32", "data.resolution=32",
-                                                         "model.fuser.params.resolution=16", "model.decoder.params.resolution=32",
-                                                         "model.fuser.params.intervals=false", "model.fuser.params.exits=predicted"]))
+    plain = build_model(
+        load_pipeline(
+            "recon_lift_cpu",
+            [
+                "data.image_size=32",
+                "data.resolution=32",
+                "model.fuser.params.resolution=16",
+                "model.decoder.params.resolution=32",
+                "model.fuser.params.intervals=false",
+                "model.fuser.params.exits=predicted",
+            ],
+        )
+    )
     assert plain.auxiliary_losses(plain(torch.randn(1, 5, 3, 32, 32)), ball_grid(32)) == {}
 
 
@@ -379,8 +448,16 @@ def test_training_adds_the_interval_terms_and_logs_them(tiny_data, tmp_path):
     from recon.core.engine.train import start
 
     data = [o for o in TINY if o.startswith(("data.", "train.", "eval."))]
-    spec = load_pipeline("recon_lift_cpu", data + ["train.epochs=1", "model.fuser.params.resolution=8",
-                                                   "model.decoder.params.resolution=16", "model.fuser.params.intervals=true"])
+    spec = load_pipeline(
+        "recon_lift_cpu",
+        data
+        + [
+            "train.epochs=1",
+            "model.fuser.params.resolution=8",
+            "model.decoder.params.resolution=16",
+            "model.fuser.params.intervals=true",
+        ],
+    )
     start(spec, tiny_data, tmp_path / "run", quiet=True).fit()
     record = json.loads((tmp_path / "run" / "metrics.jsonl").read_text().splitlines()[-1])
     parts = record["terms"]
@@ -397,14 +474,18 @@ def test_pairs_compare_what_two_views_see_at_each_voxel():
     maps = []
     for name in VIEW_NAMES:
         view = VIEWS[name]
-        cols = torch.arange(r, dtype=torch.float32) if view.col_sign > 0 else torch.arange(r - 1, -1, -1, dtype=torch.float32)
+        cols = (
+            torch.arange(r, dtype=torch.float32)
+            if view.col_sign > 0
+            else torch.arange(r - 1, -1, -1, dtype=torch.float32)
+        )
         maps.append(cols.expand(r, r))
     fuser = lift_fuser(map_channels=1, size=r, resolution=r, fusion=["pairs"])
     assert fuser.out_spec == FeatureSpec("volume", 10, (r,))  # one channel per pair of the five views
     pairs = fuser(torch.stack(maps)[None, :, None], VIEW_NAMES).fused[0]
     i, j, _ = torch.meshgrid(*[torch.arange(r, dtype=torch.float32)] * 3, indexing="ij")
     seen = {name: i if VIEWS[name].col_axis == 0 else j for name in VIEW_NAMES}
-    expected = [(seen[a] - seen[b]) ** 2 for n, a in enumerate(VIEW_NAMES) for b in VIEW_NAMES[n + 1:]]
+    expected = [(seen[a] - seen[b]) ** 2 for n, a in enumerate(VIEW_NAMES) for b in VIEW_NAMES[n + 1 :]]
     torch.testing.assert_close(pairs, torch.stack(expected))
     assert pairs[VIEW_NAMES.index("top") - 1].abs().max() == 0  # front and top agree everywhere
 
@@ -412,10 +493,16 @@ def test_pairs_compare_what_two_views_see_at_each_voxel():
 def test_pairs_compare_the_channels_asked_and_serve_the_pipelines_views_only():
     features = torch.randn(1, 5, 6, 8, 8)
     last = lift_fuser(map_channels=6, size=8, resolution=8, fusion=["pairs"], pair_channels=2)
-    torch.testing.assert_close(last(features, VIEW_NAMES).fused,
-                               lift_fuser(map_channels=2, size=8, resolution=8, fusion=["pairs"])(features[:, :, 4:], VIEW_NAMES).fused)
+    torch.testing.assert_close(
+        last(features, VIEW_NAMES).fused,
+        lift_fuser(map_channels=2, size=8, resolution=8, fusion=["pairs"])(features[:, :, 4:], VIEW_NAMES).fused,
+    )
     assert not last.any_views and lift_fuser(map_channels=4, fusion=["mean"]).any_views
-    with pytest.raises(ShapeError, match=r"fusion 'pairs' has channels for each of the pipeline's views.*\(front, left, right, back, top\), got top, front"):
+    with pytest.raises(
+        ShapeError,
+        match=r"fusion 'pairs' has channels for each pair of the pipeline's views.*\(front, left, right, back, top\), "
+        r"got top, front",
+    ):
         last(features[:, [4, 0]], ("top", "front"))
     ctx = BuildContext(("front",), 32, 16, FeatureSpec("spatial", 4, (16, 16)))
     with pytest.raises(PipelineError, match="'pairs' compares views two by two, but the pipeline has one view"):
@@ -426,81 +513,29 @@ def test_pairs_compare_the_channels_asked_and_serve_the_pipelines_views_only():
         lift_fuser(map_channels=6, fusion=["pairs"], intervals=True, pair_channels=4)
 
 
-@pytest.mark.parametrize("intervals", [False, True])
-def test_views_gives_each_view_its_own_channels_view_by_view(intervals):
-    features = torch.randn(1, 5, 4, 8, 8)
-    fuser = lift_fuser(map_channels=4, size=8, resolution=8, fusion=["views"], intervals=intervals)
-    width = 4 + intervals
-    assert fuser.out_spec == FeatureSpec("volume", 5 * width, (8,)) and not fuser.any_views
-    out = fuser(features, VIEW_NAMES)
-    for i, name in enumerate(VIEW_NAMES):
-        own = out.fused[:, i * width:(i + 1) * width]
-        torch.testing.assert_close(own[:, :4], lift(features[:, i], name, 8))
-        if intervals:  # then the view's carving, as the min over views reads it
-            hit = torch.sigmoid(out.aux["hit"][:, i])
-            torch.testing.assert_close(own[:, 4], interval_volume(hit, out.aux["near"][:, i], out.aux["far"][:, i], name, 4.0))
-    with pytest.raises(ShapeError, match=r"fusion 'views' has channels for each of the pipeline's views"):
-        fuser(features[:, :4], VIEW_NAMES[:4])
-
-
-def test_fold_children_gives_each_voxels_children_as_channels_in_unfold_order():
-    x = torch.randn(2, 3, 8, 8, 8)
-    folded = fold_children(x, 2)
-    assert folded.shape == (2, 24, 4, 4, 4)
-    # channel c * 8 + 4i + 2j + k of voxel (X, Y, Z) is child (2X + i, 2Y + j, 2Z + k) of channel c
-    assert folded[1, 2 * 8 + 4 * 1 + 2 * 0 + 1, 3, 0, 2] == x[1, 2, 7, 0, 5]
-    for c in range(3):
-        torch.testing.assert_close(unfold_children(folded[:, 8 * c:8 * (c + 1)], 2), x[:, c])
-
-
-def test_image_pairs_compare_the_rgb_at_the_finer_side_each_voxel_taking_its_childrens():
-    images, features = torch.rand(2, 5, 3, 16, 16), torch.randn(2, 5, 4, 8, 8)
-    fuser = lift_fuser(map_channels=4, size=8, resolution=8, fusion=["pairs"], pair_source="images", pair_resolution=16)
-    assert fuser.uses_images and fuser.out_spec == FeatureSpec("volume", 10 * 8, (8,))
-    fine = lift_fuser(map_channels=3, size=16, resolution=16, fusion=["pairs"])(images, VIEW_NAMES).fused
-    out = fuser(features, VIEW_NAMES, images=images).fused
-    torch.testing.assert_close(out, fold_children(fine, 2))
-    torch.testing.assert_close(fuser(torch.randn_like(features), VIEW_NAMES, images=images).fused, out)  # the maps not read
-    with pytest.raises(ShapeError, match="pair_source 'images' compares the views' images, but none were given"):
-        fuser(features, VIEW_NAMES)
-    with pytest.raises(PipelineError, match="pair_resolution: 12 is not a multiple of the lifted side 8"):
-        lift_fuser(map_channels=4, size=8, resolution=8, fusion=["pairs"], pair_resolution=12)
-    with pytest.raises(PipelineError, match="pair_channels: .* pair_source 'images' compares the images' RGB; leave it unset"):
-        lift_fuser(map_channels=4, fusion=["pairs"], pair_source="images", pair_channels=3)
-    assert not lift_fuser(map_channels=4, fusion=["mean", "pairs"]).uses_images
-    with pytest.raises(PipelineError, match="pair_resolution: it sets how pairs compare, and fusion has no 'pairs'"):
-        lift_fuser(map_channels=4, fusion=["mean"], pair_resolution=32)
-
-
-def test_the_reconstructor_gives_its_images_to_a_fuser_that_reads_them():
-    ctx = BuildContext(VIEW_NAMES, 16, 16)
-    encoder = build_stage("encoder", {"type": "unet2d", "params": {"channels": [4, 8], "stride": 2, "out_channels": 4}}, ctx)
-    fuser = build_stage("fuser", {"type": "lift", "params": {"resolution": 8, "fusion": ["mean", "pairs"], "pair_source": "images",
-                                                            "pair_resolution": 16, "channels": 4}},
-                        BuildContext(VIEW_NAMES, 16, 16, encoder.out_spec))
-    decoder = build_stage("decoder", {"type": "unet3d", "params": {"channels": [4, 8]}}, BuildContext(VIEW_NAMES, 16, 16, fuser.out_spec))
-    model = Reconstructor(encoder, fuser, decoder, VIEW_NAMES).eval()
-    images = torch.rand(1, 5, 3, 16, 16)
-    with torch.no_grad():
-        expected = decoder(fuser(encoder(images), VIEW_NAMES, images=images).fused)
-        torch.testing.assert_close(model(images).logits, expected)
-
-
 def test_unet2d_appends_the_views_rgb_after_its_maps():
     ctx = BuildContext(VIEW_NAMES, 32, 16)
-    encoder = build_stage("encoder", {"type": "unet2d", "params": {"channels": [4, 8], "stride": 2, "out_channels": 5,
-                                                                   "image": True}}, ctx)
+    encoder = build_stage(
+        "encoder",
+        {"type": "unet2d", "params": {"channels": [4, 8], "stride": 2, "out_channels": 5, "image": True}},
+        ctx,
+    )
     assert encoder.out_spec == FeatureSpec("spatial", 8, (16, 16))
     images = torch.randn(2, 5, 3, 32, 32)
     maps = encoder(images)
-    torch.testing.assert_close(maps[:, :, 5:], torch.nn.functional.avg_pool2d(images.flatten(0, 1), 2).unflatten(0, (2, 5)))
+    torch.testing.assert_close(
+        maps[:, :, 5:], torch.nn.functional.avg_pool2d(images.flatten(0, 1), 2).unflatten(0, (2, 5))
+    )
 
 
 @pytest.mark.parametrize("context", [False, True])
 def test_unet2d_context_lets_each_views_maps_read_the_others(context):
     ctx = BuildContext(VIEW_NAMES, 16, 16)
-    encoder = build_stage("encoder", {"type": "unet2d", "params": {"channels": [4, 8], "stride": 2, "out_channels": 3,
-                                                                   "context": context}}, ctx).eval()
+    encoder = build_stage(
+        "encoder",
+        {"type": "unet2d", "params": {"channels": [4, 8], "stride": 2, "out_channels": 3, "context": context}},
+        ctx,
+    ).eval()
     images = torch.randn(2, 5, 3, 16, 16)
     changed = images.clone()
     changed[:, 4] = torch.randn(2, 3, 16, 16)  # another top view
@@ -512,81 +547,3 @@ def test_unet2d_context_lets_each_views_maps_read_the_others(context):
         torch.testing.assert_close(encoder(images.flip(1)), before.flip(1))
         # Any number of views: one view's context is itself.
         assert encoder(images[:, :1]).shape == (2, 1, 3, 8, 8)
-
-
-def exchange_encoder(views=VIEW_NAMES, **params):
-    ctx = BuildContext(tuple(views), 16, 16)
-    return build_stage("encoder", {"type": "unet2d", "params": {"channels": [4, 8], "stride": 2, "out_channels": 3,
-                                                                "exchange": True, **params}}, ctx).eval()
-
-
-def test_exchange_gives_each_view_what_the_views_see_along_its_rays():
-    # One lit pixel of the left view's deepest map, at row 2 and column 5: the ray at height
-    # row 2 (Z) and Y = 7 - 5 (left's columns run along -Y), along X (docs/conventions.md's table).
-    encoder = exchange_encoder()
-    with torch.no_grad():
-        encoder.exchange["project"].weight.zero_()
-        encoder.exchange["project"].bias.zero_()
-        encoder.exchange["project"].weight[0, 0] = 1.0
-    deepest = torch.zeros(1, 5, 8, 8, 8)
-    deepest[0, VIEW_NAMES.index("left"), 0, 2, 5] = 1.0
-    with torch.no_grad():
-        rays = encoder.along_rays(deepest, VIEW_NAMES).unflatten(0, (1, 5))
-    lit = {name: rays[0, i, 0] > 0 for i, name in enumerate(VIEW_NAMES)}  # channel 0's maximum along each ray
-    expected = {name: torch.zeros(8, 8, dtype=torch.bool) for name in VIEW_NAMES}
-    expected["left"][2, 5] = True  # its own ray
-    expected["right"][2, 2] = True  # the same ray from the other side (right's columns run along +Y)
-    expected["front"][2, :] = expected["back"][2, :] = True  # each of their rows meets it once, at its height
-    expected["top"][5, :] = True  # top's rows run along -Y: row 7 - Y = 5
-    for name in VIEW_NAMES:
-        assert torch.equal(lit[name], expected[name]), name
-    # The mean along the ray: the lit voxel's value over the 8 of a ray.
-    torch.testing.assert_close(rays[0, 0, 4], torch.where(expected["front"], 1 / 8, 0.0))
-
-
-def test_exchange_turns_with_the_views():
-    # Under each turn of the cube that maps the five views onto themselves, the turned views'
-    # rays see what the original's saw: the exchange of the turned maps is the turned exchange.
-    from recon.core.contracts.geometry import view_symmetries
-
-    encoder = exchange_encoder()
-    deepest = torch.randn(1, 5, 8, 8, 8)
-    with torch.no_grad():
-        rays = encoder.along_rays(deepest, VIEW_NAMES)
-        for turn in view_symmetries(VIEW_NAMES):
-            turned = encoder.along_rays(turn.views(deepest[0])[None], VIEW_NAMES)
-            torch.testing.assert_close(turned, turn.views(rays))
-
-
-def test_exchange_reads_the_views_names_and_serves_any_of_them():
-    encoder = exchange_encoder()
-    assert encoder.uses_views
-    images = torch.randn(2, 5, 3, 16, 16)
-    with torch.no_grad():
-        both = encoder.encode(images, VIEW_NAMES)
-        # Reordered views give reordered maps: each view's rays follow its name, not its slot.
-        order = [3, 0, 4, 1, 2]
-        torch.testing.assert_close(encoder.encode(images[:, order], [VIEW_NAMES[i] for i in order]), both[:, order])
-        # The left view's maps move with the top view, through the rays they share.
-        changed = images.clone()
-        changed[:, 4] = torch.randn(2, 3, 16, 16)
-        assert not torch.equal(encoder.encode(changed, VIEW_NAMES)[:, 1], both[:, 1])
-        assert encoder.encode(images[:, :2], VIEW_NAMES[:2]).shape == (2, 2, 3, 8, 8)
-    with pytest.raises(ShapeError, match="exchange reads the views' cameras"):
-        encoder(images)
-
-
-def test_exchange_refuses_views_without_a_camera():
-    with pytest.raises(PipelineError, match="exchange: view\\(s\\) r2n2_00 have no camera"):
-        exchange_encoder(views=("front", "r2n2_00"))
-
-
-def test_a_model_passes_its_views_to_an_encoder_that_reads_them():
-    spec = load_pipeline("recon_lift_cpu", ["data.image_size=32", "data.resolution=32", "model.encoder.params.exchange=true",
-                                            "model.fuser.params.resolution=16", "model.decoder.params.resolution=32"])
-    spec.model.encoder.params["channels"] = [4, 8, 8, 8]
-    model = build_model(spec).eval()
-    images = torch.randn(1, 5, 3, 32, 32)
-    with torch.no_grad():
-        expected = model.decoder(model.fuser(model.encoder(images, views=VIEW_NAMES), VIEW_NAMES, images=images).fused)
-        torch.testing.assert_close(model(images).logits, expected)

@@ -6,7 +6,7 @@ import pytest
 import torch
 from torchvision.ops import sigmoid_focal_loss
 
-from recon.core import BuildContext, build_stage, load_pipeline, build_loss
+from recon.core import BuildContext, build_loss, build_stage, load_pipeline
 
 CTX = BuildContext(views=("front",), image_size=32, resolution=2)
 

@@ -13,7 +13,6 @@ from recon.core.outputs.mesh import (
     signed_volume,
 )
 
-
 # --- minimal readers, written from the format specifications ---------------------------------
 
 def read_obj(path):
@@ -98,7 +97,11 @@ def test_two_voxel_block_has_20_triangles():
 
 
 def test_solid_shapes_are_closed_and_wound_outwards():
-    for voxels in (ball(16, 0.4), grid(8, ((0, 0, 0), (8, 8, 8))), grid(8, ((1, 1, 1), (7, 3, 7)), ((1, 1, 1), (3, 7, 3)))):
+    for voxels in (
+        ball(16, 0.4),
+        grid(8, ((0, 0, 0), (8, 8, 8))),
+        grid(8, ((1, 1, 1), (7, 3, 7)), ((1, 1, 1), (3, 7, 3))),
+    ):
         v, f = exposed_faces_mesh(voxels)
         assert_closed_genus0_outward(v, f, volume=voxels.sum() / voxels.shape[0] ** 3)
 

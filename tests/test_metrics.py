@@ -9,6 +9,7 @@ from sklearn.metrics import classification_report
 from sklearn.metrics import confusion_matrix as sk_confusion_matrix
 
 from recon.core.contracts.errors import ShapeError
+from recon.core.contracts.grids import exposed_faces, surface_points
 from recon.core.evaluation.metrics import (
     MetricAccumulator,
     binarize,
@@ -20,7 +21,6 @@ from recon.core.evaluation.metrics import (
     pooled_iou,
     surface_scores,
 )
-from recon.core.contracts.grids import exposed_faces, surface_points
 from recon.core.evaluation.thresholds import choose_threshold, threshold_sweep
 
 
@@ -132,7 +132,9 @@ def test_surface_points_are_the_exposed_face_centres():
     expected = brute_force_surface(grid)
     got = surface_points(grid)
     assert len(got) == len(expected) == len(exposed_faces(grid)[0])
-    half_voxels = lambda points: np.unique(np.rint((points + 0.5) * 14).astype(int), axis=0)
+    def half_voxels(points):
+        return np.unique(np.rint((points + 0.5) * 14).astype(int), axis=0)
+
     assert np.array_equal(half_voxels(got), half_voxels(expected))
 
 

@@ -7,11 +7,11 @@ import pytest
 import yaml
 
 from recon.core import load_pipeline
-from recon.core.config.loader import dump_pipeline, load_pipeline_dict
-from recon.core.registry import get_registry
 from recon.core.cli import main
 from recon.core.config.jsonschema import pipeline_json_schema
+from recon.core.config.loader import dump_pipeline, load_pipeline_dict
 from recon.core.contracts.errors import PipelineError
+from recon.core.registry import get_registry
 
 
 def run_cli(capsys, *argv):
@@ -31,7 +31,13 @@ def test_reference_pipeline_validates_with_every_paper_number(capsys):
     focal = next(t for t in spec["loss"]["params"]["terms"] if t["type"] == "focal")
     assert focal["params"] == {"alpha": 0.25, "gamma": 2.0}
     t = spec["train"]
-    assert (t["lr"], t["weight_decay"], t["accumulation_steps"], t["batch_size"], t["epochs"]) == (5e-4, 1e-4, 2, 8, 100)
+    assert (t["lr"], t["weight_decay"], t["accumulation_steps"], t["batch_size"], t["epochs"]) == (
+        5e-4,
+        1e-4,
+        2,
+        8,
+        100,
+    )
     assert t["early_stopping_patience"] == 15 and t["amp"] is True and t["scheduler"] == "cosine"
     assert [p["type"] for p in spec["postproc"]] == ["gaussian", "threshold", "closing", "dilation"]
     assert spec["data"]["resolution"] == 64 and spec["data"]["image_size"] == 224
@@ -48,8 +54,13 @@ def test_misspelt_plugin_name(capsys):
 
 def test_bad_and_unknown_parameters(capsys):
     code, _, err = run_cli(
-        capsys, "validate", "enhanced_pix2vox",
-        "--set", "model.decoder.params.resolution=48", "--set", "model.decoder.params.drop_out=0.1",
+        capsys,
+        "validate",
+        "enhanced_pix2vox",
+        "--set",
+        "model.decoder.params.resolution=48",
+        "--set",
+        "model.decoder.params.drop_out=0.1",
     )
     assert code == 2
     assert "invalid parameters for decoder 'conv3d' at" in err and "model.decoder.params" in err
@@ -95,8 +106,14 @@ def test_debug_shows_the_traceback():
 def test_overrides_parse_yaml_values_and_reach_any_field():
     spec = load_pipeline(
         "enhanced_pix2vox",
-        ["train.epochs=3", "train.amp=false", "data.views=[front, top]", "postproc.0.params.sigma=0.5",
-         "model.fuser.type=mean", "eval.threshold=0.4"],
+        [
+            "train.epochs=3",
+            "train.amp=false",
+            "data.views=[front, top]",
+            "postproc.0.params.sigma=0.5",
+            "model.fuser.type=mean",
+            "eval.threshold=0.4",
+        ],
     )
     assert spec.train.epochs == 3 and spec.train.amp is False
     assert spec.data.views == ["front", "top"]
@@ -171,8 +188,11 @@ def test_a_stored_pipeline_with_a_retired_parameter_loads_at_its_old_default_onl
     raw["model"]["decoder"]["params"]["head_input"] = False
     assert dump_pipeline(load_pipeline_dict(raw, "best.pt")) == stored
     raw["model"]["fuser"]["params"]["interval_resolution"] = 64
-    with pytest.raises(PipelineError, match=r"fuser 'lift' at best.pt: model.fuser.params: parameter "
-                                            r"'interval_resolution' was taken out of recon; this pipeline sets it to 64"):
+    with pytest.raises(
+        PipelineError,
+        match=r"fuser 'lift' at best.pt: model.fuser.params: parameter "
+        r"'interval_resolution' was taken out of recon; this pipeline sets it to 64",
+    ):
         load_pipeline_dict(raw, "best.pt")
     # A parameter that never existed is still refused as unknown.
     raw["model"]["fuser"]["params"] = {"interval_resolutoin": None}

@@ -5,9 +5,16 @@ import pytest
 import torch
 from torch import nn
 
-from recon.core import BuildContext, FeatureSpec, build_loss, build_model, build_stage, load_pipeline
-from recon.core.run.device import fast_layout
+from recon.core import (
+    BuildContext,
+    FeatureSpec,
+    build_loss,
+    build_model,
+    build_stage,
+    load_pipeline,
+)
 from recon.core.contracts.errors import PluginError
+from recon.core.run.device import fast_layout
 
 VIEWS = ("front", "left", "right", "back", "top")
 NO_WEIGHTS = "model.encoder.params.weights=none"
@@ -52,7 +59,10 @@ def test_paper_layer_sizes(paper_models):
         assert model.encoder.out_spec == FeatureSpec("volumetric", 9, (32,))
         assert widths(model.fuser.modules(), nn.Conv3d) == [(9, 16), (16, 8), (8, 4), (4, 2), (2, 1)]
     assert widths(a.decoder.modules(), nn.Conv3d) == [(1, 32), (32, 64), (64, 128)]
-    assert [(m.in_features, m.out_features) for m in a.decoder.fc if isinstance(m, nn.Linear)] == [(8192, 2048), (2048, 8192)]
+    assert [(m.in_features, m.out_features) for m in a.decoder.fc if isinstance(m, nn.Linear)] == [
+        (8192, 2048),
+        (2048, 8192),
+    ]
     assert widths(a.decoder.modules(), nn.ConvTranspose3d) == [(128, 64), (64, 32), (32, 1)]
     assert count(f.decoder) == 0
     assert widths(fuser(multiscale=True).score, nn.Conv3d) == [(30, 1)]
@@ -131,7 +141,9 @@ def test_context_aware_fusion_serves_any_views(views, multiscale):
     assert torch.allclose(out.weights.sum(dim=1), torch.ones(2, 8, 8, 8))
     assert torch.allclose(shuffled.fused, out.fused, atol=1e-6)
     coarse = features[:, :, -1]
-    assert (out.fused.squeeze(1) >= coarse.amin(1) - 1e-6).all() and (out.fused.squeeze(1) <= coarse.amax(1) + 1e-6).all()
+    assert (out.fused.squeeze(1) >= coarse.amin(1) - 1e-6).all() and (
+        out.fused.squeeze(1) <= coarse.amax(1) + 1e-6
+    ).all()
     if len(views) == 1:
         assert torch.allclose(out.fused.squeeze(1), coarse[:, 0])
 
@@ -184,7 +196,9 @@ def test_vgg_weights_from_a_torchvision_state_dict_are_loaded_and_frozen_by_defa
     state["classifier.0.weight"] = torch.zeros(1)  # the classifier of a whole vgg16_bn file is ignored
     torch.save(state, tmp_path / "vgg16_bn.pth")
     ctx = BuildContext(VIEWS, 32, 16)
-    encoder = build_stage("encoder", {"type": "pix2vox", "params": {"variant": "F", "weights": str(tmp_path / "vgg16_bn.pth")}}, ctx)
+    encoder = build_stage(
+        "encoder", {"type": "pix2vox", "params": {"variant": "F", "weights": str(tmp_path / "vgg16_bn.pth")}}, ctx
+    )
     assert torch.equal(encoder.vgg[0].weight, features[0].weight)
     assert not any(p.requires_grad for p in encoder.vgg.parameters())
     assert all(p.requires_grad for p in encoder.head.parameters())

@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from recon.core import BuildContext, PipelineError, PostprocChain, build_stage, build_postproc, load_pipeline
+from recon.core import (
+    BuildContext,
+    PipelineError,
+    PostprocChain,
+    build_postproc,
+    build_stage,
+    load_pipeline,
+)
 
 CTX = BuildContext(views=("front",), image_size=32, resolution=16)
 

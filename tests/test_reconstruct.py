@@ -11,38 +11,30 @@ import numpy as np
 import pytest
 import torch
 
-from recon.core import CheckpointError, DataError, ShapeError, build_model, build_postproc, load_pipeline
+from recon.core import (
+    CheckpointError,
+    DataError,
+    ShapeError,
+    build_model,
+    build_postproc,
+    load_pipeline,
+)
+from recon.core.bench.reconstruction import benchmark
 from recon.core.cli import main
+from recon.core.contracts.geometry import VIEW_NAMES
 from recon.core.data import layout
 from recon.core.data.dataset import MultiViewDataset
-from recon.core.data.generator import Settings, generate_sample
-from recon.core.run.checkpoint import save_checkpoint
 from recon.core.evaluation.evaluate import evaluate
-from recon.core.contracts.geometry import VIEW_NAMES
 from recon.core.outputs.binvox import read_binvox
 from recon.core.reconstruct.export import FORMATS, HTML_FILE, write_outputs
-from recon.core.bench.reconstruction import benchmark
-from recon.core.reconstruct.pipeline import ReconstructionPipeline, samples_in, views_from_files
+from recon.core.reconstruct.pipeline import (
+    ReconstructionPipeline,
+    samples_in,
+    views_from_files,
+)
+from recon.core.run.checkpoint import save_checkpoint
 
-TINY = [
-    "data.image_size=32", "data.resolution=32", "model.decoder.params.resolution=32",
-    "model.decoder.params.hidden=32", "model.fuser.params.hidden=16", "data.num_workers=0",
-]
-
-
-def make_checkpoint(path: Path, fuser: str = "attention", **extra) -> Path:
-    torch.manual_seed(0)
-    spec = load_pipeline("enhanced_pix2vox_cpu", TINY + [f"model.fuser.type={fuser}"])
-    return save_checkpoint(path, spec=spec, model=build_model(spec), **extra)
-
-
-def make_dataset(root: Path, count: int = 3) -> Path:
-    settings = Settings.of(load_pipeline("enhanced_pix2vox_cpu", TINY).data)
-    for i in range(count):
-        layout.write_sample(root, generate_sample(settings, i))
-    ids = [layout.sample_id(i) for i in range(count)]
-    layout.write_manifest(root, {"views": list(VIEW_NAMES), "split": {"train": [], "val": [], "test": ids}})
-    return root
+from support import UNTRAINED, make_checkpoint, make_dataset
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +84,7 @@ def test_matches_the_model_run_directly_on_the_dataset_tensors(pipe, fixed_ckpt,
     x = (rgb - [0.485, 0.456, 0.406]) / [0.229, 0.224, 0.225]
     images = torch.from_numpy(x.transpose(0, 3, 1, 2).astype(np.float32))[None]
     payload = torch.load(fixed_ckpt, weights_only=True)
-    spec = load_pipeline("enhanced_pix2vox_cpu", TINY)
+    spec = load_pipeline("enhanced_pix2vox_cpu", UNTRAINED)
     model = build_model(spec)
     model.load_state_dict(payload["model"])
     with torch.no_grad():
@@ -124,7 +116,7 @@ def test_the_threshold_is_the_one_evaluation_uses(any_ckpt, workdir):
     pipe = ReconstructionPipeline.from_checkpoint(any_ckpt)  # eval.threshold 'val': the stored choice
     assert pipe.threshold == 0.45 and "validation" in pipe.threshold_source
     assert ReconstructionPipeline.from_checkpoint(any_ckpt, threshold=0.2).threshold == 0.2
-    spec = load_pipeline("enhanced_pix2vox_cpu", TINY + ["eval.threshold=0.3"])
+    spec = load_pipeline("enhanced_pix2vox_cpu", UNTRAINED + ["eval.threshold=0.3"])
     declared = save_checkpoint(workdir / "declared.pt", spec=spec, model=build_model(spec), threshold=0.45)
     assert ReconstructionPipeline.from_checkpoint(declared).threshold == 0.3  # a number in the pipeline wins
 
@@ -154,7 +146,8 @@ def test_odd_sizes_and_greyscale_are_preprocessed_and_said(pipe, dataset, tmp_pa
 
 def test_fewer_views_work_where_the_fuser_allows(any_ckpt, dataset):
     folder = sample_dir(dataset)
-    rec = ReconstructionPipeline.from_checkpoint(any_ckpt).reconstruct({v: folder / f"{v}.png" for v in ("top", "front", "left")})
+    pipe = ReconstructionPipeline.from_checkpoint(any_ckpt)
+    rec = pipe.reconstruct({v: folder / f"{v}.png" for v in ("top", "front", "left")})
     assert rec.views == ("front", "left", "top")  # the trained order, whatever order they were given in
     assert rec.occupancy.shape == (32,) * 3
     assert sum(rec.weights.values()) == pytest.approx(1.0, abs=1e-5)
@@ -163,19 +156,22 @@ def test_fewer_views_work_where_the_fuser_allows(any_ckpt, dataset):
 def test_fewer_views_are_refused_where_the_fuser_does_not(pipe, dataset, tmp_path):
     for v in ("front", "left", "top"):
         shutil.copy(sample_dir(dataset) / f"{v}.png", tmp_path / f"{v}.png")
-    (name, views), = samples_in(tmp_path)
-    with pytest.raises(ShapeError, match=f"{tmp_path.name}: missing view\\(s\\) right, back .*fuser 'attention' serves exactly"):
+    ((name, views),) = samples_in(tmp_path)
+    with pytest.raises(
+        ShapeError, match=f"{tmp_path.name}: missing view\\(s\\) right, back .*fuser 'attention' serves exactly"
+    ):
         pipe.reconstruct(views, name)
 
 
 def test_views_a_fixed_view_fuser_was_not_trained_on_are_ignored_and_said(dataset, workdir):
-    spec = load_pipeline("enhanced_pix2vox_cpu", TINY + ["data.views=[front,left,top]"])
+    spec = load_pipeline("enhanced_pix2vox_cpu", UNTRAINED + ["data.views=[front,left,top]"])
     ckpt = save_checkpoint(workdir / "three.pt", spec=spec, model=build_model(spec))
     rec = ReconstructionPipeline.from_checkpoint(ckpt).reconstruct(samples_in(sample_dir(dataset))[0][1])
     assert rec.views == ("front", "left", "top") and rec.ignored == ("right", "back")
 
 
 # Outputs ----------------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("mesh", ["blocky", "smooth"])
 def test_every_format_is_written(any_ckpt, dataset, tmp_path, mesh):
@@ -189,7 +185,7 @@ def test_every_format_is_written(any_ckpt, dataset, tmp_path, mesh):
     for ext in ("obj", "ply", "stl"):
         assert (tmp_path / f"model.{ext}").stat().st_size > 100
     page = (tmp_path / HTML_FILE).read_text()
-    assert "<script src=\"http" not in page and "data:image/png;base64," in page  # opens with no network
+    assert '<script src="http' not in page and "data:image/png;base64," in page  # opens with no network
     assert all(f"<b>{v}</b>" for v in VIEW_NAMES)
     weights = json.loads((tmp_path / "fusion_weights.json").read_text())
     assert weights == pytest.approx(rec.weights)
@@ -197,6 +193,7 @@ def test_every_format_is_written(any_ckpt, dataset, tmp_path, mesh):
 
 
 # Batch mode -------------------------------------------------------------------------------------
+
 
 def test_batches_give_what_single_samples_give(pipe, dataset):
     samples = samples_in(dataset)
@@ -210,16 +207,48 @@ def test_batches_give_what_single_samples_give(pipe, dataset):
 
 
 def test_cli_batch_and_single(fixed_ckpt, dataset, tmp_path, capsys):
-    assert main(["reconstruct", "--checkpoint", str(fixed_ckpt), "--views-dir", str(dataset),
-                 "--out", str(tmp_path / "many"), "--format", "npy,binvox", "--batch-size", "2"]) == 0
+    assert (
+        main(
+            [
+                "reconstruct",
+                "--checkpoint",
+                str(fixed_ckpt),
+                "--views-dir",
+                str(dataset),
+                "--out",
+                str(tmp_path / "many"),
+                "--format",
+                "npy,binvox",
+                "--batch-size",
+                "2",
+            ]
+        )
+        == 0
+    )
     assert sorted(json.loads((tmp_path / "many" / "index.json").read_text())) == ["000000", "000001", "000002"]
     assert (tmp_path / "many" / "000002" / "model.binvox").is_file()
     # Five files not named by view: taken in the model's order.
     for i, v in enumerate(VIEW_NAMES):
         shutil.copy(sample_dir(dataset) / f"{v}.png", tmp_path / f"img{i}.png")
     files = [str(tmp_path / f"img{i}.png") for i in range(5)]
-    assert main(["reconstruct", "--checkpoint", str(fixed_ckpt), "--views", *files, "--out", str(tmp_path / "one"),
-                 "--threshold", "0.45", "--mesh", "smooth"]) == 0
+    assert (
+        main(
+            [
+                "reconstruct",
+                "--checkpoint",
+                str(fixed_ckpt),
+                "--views",
+                *files,
+                "--out",
+                str(tmp_path / "one"),
+                "--threshold",
+                "0.45",
+                "--mesh",
+                "smooth",
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "weight" in printed and "p >= 0.45" in printed
     assert (tmp_path / "one" / HTML_FILE).is_file()
@@ -234,17 +263,21 @@ def test_benchmark_runs(fixed_ckpt):
 
 # Bad input, each refused with a message naming the file -----------------------------------------
 
+
 def five_views(dataset, tmp_path) -> Path:
     for v in VIEW_NAMES:
         shutil.copy(sample_dir(dataset) / f"{v}.png", tmp_path / f"{v}.png")
     return tmp_path
 
 
-@pytest.mark.parametrize("content, message", [
-    (b"not pixels at all", "is not an image"),
-    (b"", "is empty"),
-    ("truncate", "is truncated"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (b"not pixels at all", "is not an image"),
+        (b"", "is empty"),
+        ("truncate", "is truncated"),
+    ],
+)
 def test_bad_image_files_are_named(pipe, dataset, tmp_path, content, message):
     folder = five_views(dataset, tmp_path)
     bad = folder / "right.png"
@@ -271,7 +304,9 @@ def test_a_folder_without_views_is_refused(tmp_path):
 def test_a_file_that_is_not_a_checkpoint_is_refused(tmp_path):
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"\x00" * 100)
-    with pytest.raises(CheckpointError, match=f"{junk} is not a checkpoint: it is neither a torch zip archive nor a pickle"):
+    with pytest.raises(
+        CheckpointError, match=f"{junk} is not a checkpoint: it is neither a torch zip archive nor a pickle"
+    ):
         ReconstructionPipeline.from_checkpoint(junk)
     other = tmp_path / "other.pt"
     torch.save({"weights": torch.zeros(2)}, other)

@@ -1,7 +1,6 @@
 """The plugin registry: built-ins, third-party entry points, broken and duplicate plugins."""
 
 import re
-import textwrap
 
 import pytest
 import torch
@@ -10,6 +9,8 @@ from recon.core import build_model, get_registry, load_pipeline, reset_registry
 from recon.core.cli import main
 from recon.core.contracts.errors import PipelineError, PluginError
 from recon.core.registry.registry import DISABLE_AUTOLOAD_ENV, STRICT_ENV
+
+from support import make_distribution
 
 BUILTINS = {
     "encoder": {"resnet", "timm"},
@@ -25,15 +26,6 @@ def fresh_registry():
     reset_registry()
     yield
     reset_registry()
-
-
-def make_distribution(root, name, version, module, source, entry_name=None):
-    """A real installed distribution on sys.path: a package plus its .dist-info with entry points."""
-    (root / f"{module}.py").write_text(textwrap.dedent(source))
-    info = root / f"{name.replace('-', '_')}-{version}.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: {version}\n")
-    (info / "entry_points.txt").write_text(f"[recon.plugins]\n{entry_name or module} = {module}\n")
 
 
 SUM_FUSER = """
@@ -114,7 +106,9 @@ def test_unknown_name_lists_third_party_source(tmp_path, monkeypatch):
 
 
 def test_broken_plugin_warns_and_the_rest_loads(tmp_path, monkeypatch):
-    make_distribution(tmp_path, "recon-broken", "1.0", "recon_broken", "raise ImportError('no module named gru_cuda')\n")
+    make_distribution(
+        tmp_path, "recon-broken", "1.0", "recon_broken", "raise ImportError('no module named gru_cuda')\n"
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     reset_registry()
     with pytest.warns(UserWarning, match=r"recon plugin 'recon_broken' from package recon-broken 1.0 failed to load"):
@@ -154,7 +148,7 @@ def test_a_package_contributes_named_pipelines(tmp_path, monkeypatch):
 
         @hookimpl
         def recon_pipelines():
-            return {{"extra_pipeline": {str(tmp_path / 'extra.yaml')!r}}}
+            return {{"extra_pipeline": {str(tmp_path / "extra.yaml")!r}}}
     """
     make_distribution(tmp_path, "recon-pipes", "0.1", "recon_pipes", source)
     monkeypatch.syspath_prepend(str(tmp_path))

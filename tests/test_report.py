@@ -8,8 +8,6 @@ import math
 from recon.core.cli import main
 from recon.core.evaluation.report import write_json
 
-from test_train_support import tiny_data, tiny_run  # noqa: F401 (fixtures)
-
 
 def test_report_html_is_one_offline_page(tiny_run, tmp_path):
     assert main(["evaluate", "--run", str(tiny_run), "--out", str(tmp_path), "--quiet"]) == 0
@@ -23,4 +21,7 @@ def test_report_html_is_one_offline_page(tiny_run, tmp_path):
 
 def test_report_json_writes_undefined_values_as_null(tmp_path):
     write_json({"metrics": {"chamfer_l1": math.nan, "iou": 0.5}, "rows": [math.inf]}, tmp_path / "r.json")
-    assert json.loads((tmp_path / "r.json").read_text()) == {"metrics": {"chamfer_l1": None, "iou": 0.5}, "rows": [None]}
+    assert json.loads((tmp_path / "r.json").read_text()) == {
+        "metrics": {"chamfer_l1": None, "iou": 0.5},
+        "rows": [None],
+    }

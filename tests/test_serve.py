@@ -10,13 +10,13 @@ import uuid
 
 import pytest
 
-from recon.core.data import layout
 from recon.core.contracts.geometry import VIEW_NAMES
+from recon.core.data import layout
 from recon.core.reconstruct.export import OUTPUT_FILES
 from recon.core.reconstruct.pipeline import ReconstructionPipeline
 from recon.core.reconstruct.serve import MAX_BODY_BYTES, make_server
-from test_images import png_claiming
-from test_reconstruct import make_checkpoint, make_dataset
+
+from support import make_checkpoint, make_dataset, png_claiming
 
 TIMEOUT = 60
 
@@ -31,7 +31,9 @@ def views(tmp_path_factory):
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     ckpt = make_checkpoint(tmp_path_factory.mktemp("serve-ckpt") / "fixed.pt")
-    srv = make_server(ReconstructionPipeline.from_checkpoint(ckpt), "127.0.0.1", 0, tmp_path_factory.mktemp("serve-out"))
+    srv = make_server(
+        ReconstructionPipeline.from_checkpoint(ckpt), "127.0.0.1", 0, tmp_path_factory.mktemp("serve-out")
+    )
     thread = threading.Thread(target=srv.serve_forever, daemon=True)
     thread.start()
     yield srv
@@ -45,8 +47,14 @@ def multipart(files: list[tuple[str, str, bytes]]) -> tuple[bytes, str]:
     boundary = uuid.uuid4().hex
     body = b""
     for field, name, data in files:
-        body += (f'--{boundary}\r\nContent-Disposition: form-data; name="{field}"; filename="{name}"\r\n'
-                 "Content-Type: application/octet-stream\r\n\r\n").encode() + data + b"\r\n"
+        body += (
+            (
+                f'--{boundary}\r\nContent-Disposition: form-data; name="{field}"; filename="{name}"\r\n'
+                "Content-Type: application/octet-stream\r\n\r\n"
+            ).encode()
+            + data
+            + b"\r\n"
+        )
     return body + f"--{boundary}--\r\n".encode(), f"multipart/form-data; boundary={boundary}"
 
 
@@ -90,12 +98,19 @@ def test_five_images_give_a_reconstruction_to_view_and_download(server, views):
         assert status == 200 and data == (server.out_dir / result["id"] / name).read_bytes()
 
 
-@pytest.mark.parametrize("replace, status, message", [
-    ({"top": ("notes.txt", b"hello")}, 400, "'notes.txt' \\(view top\\) is not an image"),
-    ({"top": ("top.png", b"")}, 400, "'top.png' \\(view top\\) is empty"),
-    ({"bottom": ("bottom.png", b"x")}, 400, "unknown form field 'bottom'"),
-    ({"top": ("big.png", png_claiming(5000, 5000))}, 400, "'big.png' \\(view top\\) is 5000x5000 = 25,000,000 pixels, over"),
-])
+@pytest.mark.parametrize(
+    "replace, status, message",
+    [
+        ({"top": ("notes.txt", b"hello")}, 400, "'notes.txt' \\(view top\\) is not an image"),
+        ({"top": ("top.png", b"")}, 400, "'top.png' \\(view top\\) is empty"),
+        ({"bottom": ("bottom.png", b"x")}, 400, "unknown form field 'bottom'"),
+        (
+            {"top": ("big.png", png_claiming(5000, 5000))},
+            400,
+            "'big.png' \\(view top\\) is 5000x5000 = 25,000,000 pixels, over",
+        ),
+    ],
+)
 def test_bad_uploads_are_refused_naming_the_file(server, views, replace, status, message):
     code, result = post(server, named(views, **replace))
     assert code == status and re.search(message, result["error"]), result
@@ -123,10 +138,16 @@ def test_an_oversized_upload_is_refused_before_it_is_read(server):
     conn.close()
 
 
-@pytest.mark.parametrize("path", [
-    "/r/../../etc/passwd", "/r/%2e%2e/%2e%2e/etc/passwd", "/etc/passwd", "/r/" + "0" * 32 + "/model.binvox",
-    "/r/" + "0" * 32 + "/../fixed.pt",
-])
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/r/../../etc/passwd",
+        "/r/%2e%2e/%2e%2e/etc/passwd",
+        "/etc/passwd",
+        "/r/" + "0" * 32 + "/model.binvox",
+        "/r/" + "0" * 32 + "/../fixed.pt",
+    ],
+)
 def test_nothing_outside_the_results_is_served(server, path):
     assert get(server, path)[0] == 404
 

@@ -5,12 +5,18 @@ from __future__ import annotations
 
 import pytest
 
-from recon.core import DataError, PipelineError, get_registry, load_pipeline, reset_registry
-from recon.core.data.sources import DatasetSource, data_hash
+from recon.core import (
+    DataError,
+    PipelineError,
+    get_registry,
+    load_pipeline,
+    reset_registry,
+)
 from recon.core.config.data import DataSpec
+from recon.core.data.sources import DatasetSource, data_hash
 from recon.core.run.datasets import dataset_root, ensure_dataset, open_split
-from test_registry import make_distribution
-from test_train_support import TINY, tiny_data  # noqa: F401 (fixture)
+
+from support import TINY, make_distribution
 
 
 @pytest.fixture(autouse=True)
@@ -36,7 +42,9 @@ def test_synthetic_is_the_default_and_keeps_the_old_folder_names(tmp_path):
 
 
 def test_unknown_source_and_bad_params_name_the_key():
-    with pytest.raises(PipelineError, match=r"unknown dataset 'foldr' at .*data\.source\.type\n  did you mean 'folder'\?"):
+    with pytest.raises(
+        PipelineError, match=r"unknown dataset 'foldr' at .*data\.source\.type\n  did you mean 'folder'\?"
+    ):
         load_pipeline("enhanced_pix2vox_cpu", ["data.source.type=foldr"])
     with pytest.raises(PipelineError) as e:
         load_pipeline("enhanced_pix2vox_cpu", ["data.source.type=folder"])
@@ -46,20 +54,32 @@ def test_unknown_source_and_bad_params_name_the_key():
         load_pipeline("enhanced_pix2vox_shapenet", ["data.source.params.vews=3"])
 
 
-def test_folder_source_reads_an_existing_dataset_and_never_generates(tiny_data, tmp_path):  # noqa: F811
-    spec = load_pipeline("enhanced_pix2vox_cpu", TINY + ["data.source.type=folder", f"data.source.params.root={tiny_data}"])
+def test_folder_source_reads_an_existing_dataset_and_never_generates(tiny_data, tmp_path):
+    spec = load_pipeline(
+        "enhanced_pix2vox_cpu", TINY + ["data.source.type=folder", f"data.source.params.root={tiny_data}"]
+    )
     root = dataset_root(spec)
     assert root == tiny_data and ensure_dataset(spec, root) == tiny_data
     reference = load_pipeline("enhanced_pix2vox_cpu", TINY)
     a, b = open_split(spec, root, "test")[0], open_split(reference, tiny_data, "test")[0]
     assert a["id"] == b["id"] and (a["images"] == b["images"]).all() and (a["voxels"] == b["voxels"]).all()
 
-    empty = load_pipeline("enhanced_pix2vox_cpu", TINY + ["data.source.type=folder", f"data.source.params.root={tmp_path}"])
+    empty = load_pipeline(
+        "enhanced_pix2vox_cpu", TINY + ["data.source.type=folder", f"data.source.params.root={tmp_path}"]
+    )
     with pytest.raises(DataError, match=r"manifest\.json is missing: the folder source .* never generates"):
         ensure_dataset(empty, tmp_path)
     assert not (tmp_path / "samples").exists()
-    misfit = load_pipeline("enhanced_pix2vox_cpu", TINY + ["data.resolution=32", "model.decoder.params.resolution=32",
-                                                         "data.source.type=folder", f"data.source.params.root={tiny_data}"])
+    misfit = load_pipeline(
+        "enhanced_pix2vox_cpu",
+        TINY
+        + [
+            "data.resolution=32",
+            "model.decoder.params.resolution=32",
+            "data.source.type=folder",
+            f"data.source.params.root={tiny_data}",
+        ],
+    )
     with pytest.raises(DataError, match=r"does not match .* its grids are 16\^3, the pipeline's data.resolution is 32"):
         ensure_dataset(misfit, tiny_data)
 

@@ -9,10 +9,10 @@ import torch
 
 from recon.core import load_pipeline
 from recon.core.cli import main
-from recon.core.run.checkpoint import read_checkpoint
 from recon.core.engine.train import Interrupted, NonFiniteLoss, resume, start
+from recon.core.run.checkpoint import read_checkpoint
 
-from test_train_support import TINY, tiny_data, tiny_run, tiny_spec  # noqa: F401 (fixtures)
+from support import TINY, tiny_spec
 
 TIMING = {"seconds", "samples_per_s", "time_data", "time_forward", "time_backward", "time_val"}
 
@@ -100,7 +100,9 @@ def test_checkpoint_holds_the_training_state_and_loads_safely(tiny_run):
 
 
 def test_early_stopping_ends_the_run(tmp_path, tiny_data):
-    trainer = start(tiny_spec("train.epochs=6", "train.early_stopping_patience=1"), tiny_data, tmp_path / "run", quiet=True)
+    trainer = start(
+        tiny_spec("train.epochs=6", "train.early_stopping_patience=1"), tiny_data, tmp_path / "run", quiet=True
+    )
     validate = trainer._validate
     trainer._validate = lambda: {**validate(), "val_iou": 0.5}  # never better after the first epoch
     result = trainer.fit()
@@ -118,30 +120,68 @@ def test_cli_errors_are_clear(tmp_path, tiny_data, tiny_run, capsys):
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     err = _cli_error(["evaluate", "--checkpoint", str(tmp_path / "junk.pt")], capsys)
     assert "junk.pt is not a checkpoint" in err
-    sets = [a for s in TINY for a in ("--set", s)] + ["--set", "data.resolution=32",
-                                                     "--set", "model.decoder.params.resolution=32"]
+    sets = [a for s in TINY for a in ("--set", s)] + [
+        "--set",
+        "data.resolution=32",
+        "--set",
+        "model.decoder.params.resolution=32",
+    ]
     err = _cli_error(["train", "enhanced_pix2vox_cpu", "--data", str(tiny_data), *sets], capsys)
     assert "does not match" in err and "16^3" in err
-    err = _cli_error(["train", "--out", str(tiny_run), "enhanced_pix2vox_cpu", *[a for s in TINY for a in ("--set", s)]], capsys)
+    err = _cli_error(
+        ["train", "--out", str(tiny_run), "enhanced_pix2vox_cpu", *[a for s in TINY for a in ("--set", s)]], capsys
+    )
     assert "already holds a training run" in err
 
 
 def test_a_stage_refusing_its_parameters_stops_a_run_before_its_dataset_is_made(tmp_path, capsys):
     data = tmp_path / "not_yet"
-    err = _cli_error(["run", "--pipeline", "recon_lift_cpu", "--data", str(data), "--out", str(tmp_path / "run"),
-                      "--set", "model.fuser.params.intervals=false"], capsys)
-    assert "model.fuser.params.exits: it sets where the intervals' rays leave the object, and intervals is false" in err
+    err = _cli_error(
+        [
+            "run",
+            "--pipeline",
+            "recon_lift_cpu",
+            "--data",
+            str(data),
+            "--out",
+            str(tmp_path / "run"),
+            "--set",
+            "model.fuser.params.intervals=false",
+        ],
+        capsys,
+    )
+    assert ("model.fuser.params\n  - exits sets where the intervals' rays leave the object, "
+            "and intervals is false\n") in err
     assert not data.exists() and not (tmp_path / "run").exists()
 
 
 def test_recon_run_does_the_whole_job(tmp_path, tiny_data, capsys):
     sets = [a for s in TINY + ["train.epochs=1"] for a in ("--set", s)]
-    assert main(["run", "--pipeline", "enhanced_pix2vox_cpu", "--data", str(tiny_data), "--out", str(tmp_path / "run"),
-                 *sets]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "--pipeline",
+                "enhanced_pix2vox_cpu",
+                "--data",
+                str(tiny_data),
+                "--out",
+                str(tmp_path / "run"),
+                *sets,
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     assert "test IoU" in err and "all-empty predictor 0.0000" in err and "all-full predictor" in err
-    for name in ("pipeline.yaml", "metrics.jsonl", "checkpoints/last.pt", "checkpoints/best.pt",
-                 "report.json", "report.html"):
+    for name in (
+        "pipeline.yaml",
+        "metrics.jsonl",
+        "checkpoints/last.pt",
+        "checkpoints/best.pt",
+        "report.json",
+        "report.html",
+    ):
         assert (tmp_path / "run" / name).is_file(), name
 
 
@@ -153,12 +193,20 @@ def test_cpu_bfloat16_auto_follows_what_the_cpu_computes_natively(monkeypatch, n
     cpu = torch.device("cpu")
     auto = load_pipeline("recon_lift_cpu", ["train.amp=true", "train.amp_cpu_bfloat16=auto"]).train
     assert dev.amp_dtype(auto, cpu) == (torch.bfloat16 if native else None)
-    assert dev.precision_note(auto, cpu) == ("training on cpu in bfloat16 autocast (train.amp_cpu_bfloat16 auto: this CPU has native bfloat16)"
-                                             if native else
-                                             "training on cpu in float32 (train.amp_cpu_bfloat16 auto: this CPU has no native bfloat16)")
+    assert dev.precision_note(auto, cpu) == (
+        "training on cpu in bfloat16 autocast (train.amp_cpu_bfloat16 auto: this CPU has native bfloat16)"
+        if native
+        else "training on cpu in float32 (train.amp_cpu_bfloat16 auto: this CPU has no native bfloat16)"
+    )
     # Asked for outright, bfloat16 is used on any CPU; amp off is float32 whatever the setting.
-    assert dev.amp_dtype(load_pipeline("recon_lift_cpu", ["train.amp=true", "train.amp_cpu_bfloat16=true"]).train, cpu) == torch.bfloat16
-    assert dev.amp_dtype(load_pipeline("recon_lift_cpu", ["train.amp=false", "train.amp_cpu_bfloat16=auto"]).train, cpu) is None
+    assert (
+        dev.amp_dtype(load_pipeline("recon_lift_cpu", ["train.amp=true", "train.amp_cpu_bfloat16=true"]).train, cpu)
+        == torch.bfloat16
+    )
+    assert (
+        dev.amp_dtype(load_pipeline("recon_lift_cpu", ["train.amp=false", "train.amp_cpu_bfloat16=auto"]).train, cpu)
+        is None
+    )
     with pytest.raises(Exception, match="amp_cpu_bfloat16"):
         load_pipeline("recon_lift_cpu", ["train.amp_cpu_bfloat16=sometimes"])
 

@@ -6,11 +6,11 @@ import pytest
 import torch
 
 from recon.core import build_model, load_pipeline
+from recon.core.config.data import SHAPE_KINDS
+from recon.core.contracts.geometry import VIEW_NAMES, project_mask, visual_hull
 from recon.core.contracts.images import normalize
 from recon.core.data.generator import Settings, generate_sample
-from recon.core.config.data import SHAPE_KINDS
 from recon.core.evaluation.metrics import iou
-from recon.core.contracts.geometry import VIEW_NAMES, project_mask, visual_hull
 from recon.plugins.encoders.silhouette import segment
 
 R, SIZE, N = 32, 64, 8

@@ -22,11 +22,11 @@ import torch
 
 from ..config.loader import load_pipeline
 from ..contracts.errors import PipelineError
-from ..run.device import fast_layout, make_optimizer, pick_device
-from ..run.predict import probabilities
 from ..evaluation.evaluate import turns
 from ..model.builder import build_loss, build_model, build_postproc
 from ..model.inference import optimise_for_inference
+from ..run.device import fast_layout, make_optimizer, pick_device
+from ..run.predict import probabilities
 from .timing import peak_memory, wall_seconds
 
 # Samples in the generated dataset that the loader is timed on: a few batches after warm-up.
@@ -68,10 +68,17 @@ def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int
     dtype = torch.bfloat16 if bfloat16 else torch.float16 if float16 else None
     autocast = torch.autocast(dev.type, dtype=dtype) if dtype is not None else nullcontext()
     one, many, masks = _inputs(spec, batch, dev)
-    out: dict[str, Any] = {"pipeline": spec.name, "device": str(dev), "views": len(spec.data.views),
-                           "image_size": spec.data.image_size, "resolution": spec.data.resolution, "batch": batch,
-                           "threads": torch.get_num_threads(), "autocast": str(dtype).replace("torch.", "") if dtype else None,
-                           "parameters": sum(p.numel() for p in model.parameters())}
+    out: dict[str, Any] = {
+        "pipeline": spec.name,
+        "device": str(dev),
+        "views": len(spec.data.views),
+        "image_size": spec.data.image_size,
+        "resolution": spec.data.resolution,
+        "batch": batch,
+        "threads": torch.get_num_threads(),
+        "autocast": str(dtype).replace("torch.", "") if dtype else None,
+        "parameters": sum(p.numel() for p in model.parameters()),
+    }
     net, folds = _for_inference(model, many, tuple(spec.data.views), masks, optimise)
     out.update({"optimised": optimise, **folds})
     out.update(_bench_inference(spec, net, one, many, masks, autocast, repeats, dev, compile))
@@ -104,7 +111,7 @@ def _bench_inference(spec, net, one, many, masks, autocast, repeats, device, com
         return net(x, views, masks=masks[: len(x)])
 
     def run_encoder(x):
-        return net.encoder.encode(x, views, masks[: len(x)])
+        return net.encoder.encode(x, masks[: len(x)])
 
     def full(x):  # as evaluation and `recon reconstruct` run it, over the declared turns
         batch = {"images": x, "masks": masks[: len(x)], "views": views}
@@ -118,13 +125,20 @@ def _bench_inference(spec, net, one, many, masks, autocast, repeats, device, com
         encb = wall_seconds(lambda: run_encoder(many), max(2, repeats // 2), warmup=1, device=device)
         modb = wall_seconds(lambda: run_model(many), max(2, repeats // 2), warmup=1, device=device)
     batch = len(many)
-    out.update({
-        "encoder_s": enc1, "model_s": mod1, "model_postproc_s": full1,
-        "turns": turns(spec),
-        "model_over_encoder": mod1 / enc1, "model_postproc_over_encoder": full1 / enc1,
-        "throughput_samples_s": batch / modb, "encoder_throughput_samples_s": batch / encb,
-        "batch_model_over_encoder": modb / encb, "peak_memory_inference_mib": peak["mib"],
-    })
+    out.update(
+        {
+            "encoder_s": enc1,
+            "model_s": mod1,
+            "model_postproc_s": full1,
+            "turns": turns(spec),
+            "model_over_encoder": mod1 / enc1,
+            "model_postproc_over_encoder": full1 / enc1,
+            "throughput_samples_s": batch / modb,
+            "encoder_throughput_samples_s": batch / encb,
+            "batch_model_over_encoder": modb / encb,
+            "peak_memory_inference_mib": peak["mib"],
+        }
+    )
     return out
 
 
@@ -137,8 +151,11 @@ def _for_inference(model, images, views, masks, optimise: bool) -> tuple[torch.n
     # nearly an identity, which would hide a wrong fold: they are scrambled first.
     _scramble_batchnorm(model)
     done = optimise_for_inference(model, images, views, masks=masks)
-    return done.model, {"folded_batchnorms": done.folded, "fold_bn_max_abs_diff": done.max_abs_diff,
-                        "fold_undone": done.undone}
+    return done.model, {
+        "folded_batchnorms": done.folded,
+        "fold_bn_max_abs_diff": done.max_abs_diff,
+        "fold_undone": done.undone,
+    }
 
 
 def _bench_against(spec, net, other: str, one, many, masks, autocast, repeats, device, optimise) -> dict[str, Any]:
@@ -146,8 +163,10 @@ def _bench_against(spec, net, other: str, one, many, masks, autocast, repeats, d
     views = tuple(spec.data.views)
     other_spec = random_init(load_pipeline(other, [f"data.image_size={spec.data.image_size}"]))
     if tuple(other_spec.data.views) != views:
-        raise PipelineError(f"bench --against {other}: it takes the views {', '.join(other_spec.data.views)}, "
-                            f"{spec.name} takes {', '.join(views)}; the two must read the same images")
+        raise PipelineError(
+            f"bench --against {other}: it takes the views {', '.join(other_spec.data.views)}, "
+            f"{spec.name} takes {', '.join(views)}; the two must read the same images"
+        )
     rival, _ = _for_inference(build_model(other_spec).to(device), many, views, masks, optimise)
     with torch.inference_mode(), autocast:
         mine = wall_seconds(lambda: net(one, views, masks=masks[:1]), repeats, device=device)
@@ -157,10 +176,16 @@ def _bench_against(spec, net, other: str, one, many, masks, autocast, repeats, d
         # one takes in recon's Conv3d.
         two, two_masks = torch.cat([one, one]), torch.cat([masks[:1], masks[:1]])
         flops = [_flops(lambda m=m: m(two, views, masks=two_masks)) / 2 for m in (net, rival)]
-    return {"against": other_spec.name, "against_resolution": other_spec.data.resolution,
-            "against_parameters": sum(p.numel() for p in rival.parameters()),
-            "against_s": theirs, "against_model_s": mine, "against_over_model": theirs / mine,
-            "model_gflops": flops[0] / 1e9, "against_gflops": flops[1] / 1e9}
+    return {
+        "against": other_spec.name,
+        "against_resolution": other_spec.data.resolution,
+        "against_parameters": sum(p.numel() for p in rival.parameters()),
+        "against_s": theirs,
+        "against_model_s": mine,
+        "against_over_model": theirs / mine,
+        "model_gflops": flops[0] / 1e9,
+        "against_gflops": flops[1] / 1e9,
+    }
 
 
 def _flops(fn: Callable[[], Any]) -> float:
@@ -182,14 +207,22 @@ def alternate(runs: dict[str, Callable[[], Any]], repeats: int, rounds: int) -> 
     return {name: statistics.median(t) for name, t in times.items()}
 
 
-def training_step(spec, model, images: torch.Tensor, target: torch.Tensor, masks=None, autocast=nullcontext(),
-                  device: torch.device = torch.device("cpu")) -> tuple[Callable[[], None], torch.optim.Optimizer]:
+def training_step(
+    spec,
+    model,
+    images: torch.Tensor,
+    target: torch.Tensor,
+    masks=None,
+    autocast=nullcontext(),
+    device: torch.device = torch.device("cpu"),
+) -> tuple[Callable[[], None], torch.optim.Optimizer]:
     """One optimizer step as the trainer takes it (the pipeline's loss plus the fuser's own terms),
     on a fixed batch, and its optimizer."""
     views = tuple(spec.data.views)
     loss_fn = build_loss(spec).to(device)
-    optimizer = make_optimizer([p for p in model.parameters() if p.requires_grad], spec.train.optimizer,
-                               spec.train.lr, spec.train.weight_decay)
+    optimizer = make_optimizer(
+        [p for p in model.parameters() if p.requires_grad], spec.train.optimizer, spec.train.lr, spec.train.weight_decay
+    )
     fast_layout(model, device)  # as the trainer lays the model out
     model.train()
 
@@ -215,8 +248,9 @@ def random_views(spec, batch: int) -> torch.Tensor:
     return torch.randn(batch, len(spec.data.views), 3, size, size, generator=torch.Generator().manual_seed(0))
 
 
-def print_step_times(pipeline: str, batch: int, threads: int, rounds: int, times: dict[str, float], base: str,
-                     against: str) -> None:
+def print_step_times(
+    pipeline: str, batch: int, threads: int, rounds: int, times: dict[str, float], base: str, against: str
+) -> None:
     """Each timed variant's training step, and its ratio to the ``base`` variant's (``against`` names it)."""
     print(f"{pipeline}, a training step at batch {batch}, {threads} thread(s), median of {rounds} rounds:")
     for name, t in times.items():
@@ -224,12 +258,14 @@ def print_step_times(pipeline: str, batch: int, threads: int, rounds: int, times
 
 
 def _bench_training(spec, model, images, masks, autocast, repeats, device) -> dict[str, Any]:
-    step, optimizer = training_step(spec, model, images, random_target(spec, images.shape[0], device), masks, autocast, device)
+    step, optimizer = training_step(
+        spec, model, images, random_target(spec, images.shape[0], device), masks, autocast, device
+    )
 
     def encoder_step():
         model.zero_grad(set_to_none=True)
         with autocast:
-            feats = model.encoder.encode(images, model.views, masks)
+            feats = model.encoder.encode(images, masks)
         feats.float().mean().backward()
 
     with peak_memory(device) as peak:
@@ -238,23 +274,32 @@ def _bench_training(spec, model, images, masks, autocast, repeats, device) -> di
         # The update alone, on the last step's gradients: the part of a step that grows with the
         # parameters, not with the images (the encoder's among them).
         update = wall_seconds(optimizer.step, repeats, warmup=1, device=device)
-    return {"train_step_s": full, "encoder_fwd_bwd_s": enc, "train_step_over_encoder": full / enc,
-            "optimizer_step_s": update,
-            "train_samples_s": images.shape[0] / full, "peak_memory_training_mib": peak["mib"]}
+    return {
+        "train_step_s": full,
+        "encoder_fwd_bwd_s": enc,
+        "train_step_over_encoder": full / enc,
+        "optimizer_step_s": update,
+        "train_samples_s": images.shape[0] / full,
+        "peak_memory_training_mib": peak["mib"],
+    }
 
 
 def _bench_data(spec, train_samples_s: float | None) -> dict[str, Any]:
     """Generation and loading of a small dataset at the pipeline's sizes, in a temporary folder."""
-    from .loader import bench_loader
     from ..data.generator import generate_dataset
+    from .loader import bench_loader
 
     with tempfile.TemporaryDirectory(prefix="recon-bench-") as tmp:
         start = time.perf_counter()
         generate_dataset(tmp, spec.data, progress=False, samples=DATA_SAMPLES)
         generation = DATA_SAMPLES / (time.perf_counter() - start)
         loader = bench_loader(tmp, batch_size=spec.train.batch_size, workers=2)
-    out = {"generation_samples_s": generation, "loader_samples_s": loader, "loader_workers": 2,
-           "loader_batch": spec.train.batch_size}
+    out = {
+        "generation_samples_s": generation,
+        "loader_samples_s": loader,
+        "loader_workers": 2,
+        "loader_batch": spec.train.batch_size,
+    }
     if train_samples_s:
         out["loader_over_training"] = loader / train_samples_s
     return out
@@ -264,49 +309,82 @@ def print_table(result: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table("measure", "value", title=f"recon bench: {result['pipeline']} on {result['device']} "
-                  f"({result['views']} views, {result['image_size']} px, {result['resolution']}^3, "
-                  f"{result['threads']} threads, autocast {result['autocast'] or 'off'})")
+    table = Table(
+        "measure",
+        "value",
+        title=f"recon bench: {result['pipeline']} on {result['device']} "
+        f"({result['views']} views, {result['image_size']} px, {result['resolution']}^3, "
+        f"{result['threads']} threads, autocast {result['autocast'] or 'off'})",
+    )
     rows = [
-        ("inference, 1 sample: model / bare encoder", f"{result['model_over_encoder']:.3f}x "
-         f"({result['model_s'] * 1e3:.1f} ms / {result['encoder_s'] * 1e3:.1f} ms)"),
-        ("  with post-processing" + (f", averaged over {result['turns']} turns (eval.symmetries)"
-                                      if result["turns"] > 1 else "") + " / bare encoder",
-         f"{result['model_postproc_over_encoder']:.3f}x"),
-        (f"throughput, batch {result['batch']}", f"{result['throughput_samples_s']:.2f} samples/s "
-         f"({result['batch_model_over_encoder']:.3f}x the encoder's time)"),
+        (
+            "inference, 1 sample: model / bare encoder",
+            f"{result['model_over_encoder']:.3f}x "
+            f"({result['model_s'] * 1e3:.1f} ms / {result['encoder_s'] * 1e3:.1f} ms)",
+        ),
+        (
+            "  with post-processing"
+            + (f", averaged over {result['turns']} turns (eval.symmetries)" if result["turns"] > 1 else "")
+            + " / bare encoder",
+            f"{result['model_postproc_over_encoder']:.3f}x",
+        ),
+        (
+            f"throughput, batch {result['batch']}",
+            f"{result['throughput_samples_s']:.2f} samples/s "
+            f"({result['batch_model_over_encoder']:.3f}x the encoder's time)",
+        ),
         ("peak memory, inference", f"{result['peak_memory_inference_mib']:.0f} MiB"),
     ]
     if result["optimised"]:
         folds = "undone: it changed the output" if result["fold_undone"] else f"{result['folded_batchnorms']}"
-        rows.append(("inference as `recon reconstruct` runs it: channels-last, batch norms folded "
-                     "(max |change| of logits)", f"{folds} ({result['fold_bn_max_abs_diff']:.2e})"))
+        rows.append(
+            (
+                "inference as `recon reconstruct` runs it: channels-last, batch norms folded (max |change| of logits)",
+                f"{folds} ({result['fold_bn_max_abs_diff']:.2e})",
+            )
+        )
     else:
         rows.append(("inference", "eager, the model as trained (--eager)"))
     if "against_s" in result:
-        rows.append((f"{result['against']} on the same sample ({result['against_resolution']}^3) / this model",
-                     f"{result['against_over_model']:.2f}x ({result['against_s'] * 1e3:.1f} ms / "
-                     f"{result['against_model_s'] * 1e3:.1f} ms)"))
-        rows.append(("  their arithmetic per sample", f"{result['against_gflops'] / result['model_gflops']:.2f}x "
-                     f"({result['against_gflops']:.1f} / {result['model_gflops']:.1f} GFLOP)"))
+        rows.append(
+            (
+                f"{result['against']} on the same sample ({result['against_resolution']}^3) / this model",
+                f"{result['against_over_model']:.2f}x ({result['against_s'] * 1e3:.1f} ms / "
+                f"{result['against_model_s'] * 1e3:.1f} ms)",
+            )
+        )
+        rows.append(
+            (
+                "  their arithmetic per sample",
+                f"{result['against_gflops'] / result['model_gflops']:.2f}x "
+                f"({result['against_gflops']:.1f} / {result['model_gflops']:.1f} GFLOP)",
+            )
+        )
     if "compile_s" in result:
         rows.append(("torch.compile, first call", f"{result['compile_s']:.1f} s"))
     if "compile_error" in result:
         rows.append(("torch.compile failed (eager figures)", result["compile_error"]))
     if "train_step_s" in result:
         rows += [
-            ("training step / encoder fwd+bwd", f"{result['train_step_over_encoder']:.3f}x "
-             f"({result['train_step_s']:.3f} s / {result['encoder_fwd_bwd_s']:.3f} s)"),
-            ("  of it the optimizer's update / encoder fwd+bwd", f"{result['optimizer_step_s'] / result['encoder_fwd_bwd_s']:.3f}x "
-             f"({result['optimizer_step_s']:.3f} s)"),
+            (
+                "training step / encoder fwd+bwd",
+                f"{result['train_step_over_encoder']:.3f}x "
+                f"({result['train_step_s']:.3f} s / {result['encoder_fwd_bwd_s']:.3f} s)",
+            ),
+            (
+                "  of it the optimizer's update / encoder fwd+bwd",
+                f"{result['optimizer_step_s'] / result['encoder_fwd_bwd_s']:.3f}x ({result['optimizer_step_s']:.3f} s)",
+            ),
             ("training samples/s", f"{result['train_samples_s']:.2f}"),
             ("peak memory, training steps", f"{result['peak_memory_training_mib']:.0f} MiB"),
         ]
     if "loader_samples_s" in result:
         rows += [
-            (f"loader samples/s (batch {result['loader_batch']}, {result['loader_workers']} workers)",
-             f"{result['loader_samples_s']:.1f}" + (f" ({result['loader_over_training']:.1f}x training)"
-                                                    if "loader_over_training" in result else "")),
+            (
+                f"loader samples/s (batch {result['loader_batch']}, {result['loader_workers']} workers)",
+                f"{result['loader_samples_s']:.1f}"
+                + (f" ({result['loader_over_training']:.1f}x training)" if "loader_over_training" in result else ""),
+            ),
             ("dataset generation samples/s", f"{result['generation_samples_s']:.1f}"),
         ]
     for row in rows:

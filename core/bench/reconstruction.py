@@ -9,11 +9,11 @@ from typing import Callable, Optional, Sequence, Union
 
 import torch
 
-from .timing import wall_seconds
 from ..data import layout
 from ..data.generator import Settings, generate_sample
 from ..reconstruct.export import write_outputs
 from ..reconstruct.pipeline import ReconstructionPipeline, samples_in, views_in_folder
+from .timing import wall_seconds
 
 
 def _timed(fn: Callable[[], object], repeats: int) -> float:
@@ -48,7 +48,7 @@ def benchmark(checkpoint: Union[str, Path], views_dir: Optional[Path] = None, re
 
         def encoder():
             with torch.inference_mode():
-                pipe.model.encoder.encode(images, prepared.views)
+                pipe.model.encoder.encode(images)
 
         def model_only():
             pipe.run(images, prepared.views)
@@ -62,13 +62,17 @@ def benchmark(checkpoint: Union[str, Path], views_dir: Optional[Path] = None, re
             "batch_per_sample_s": _timed(lambda: pipe.run(stacked, prepared.views), repeats) / batch,
         }
         many = [(f"s{i}", views) for i in range(batch)]
-        figures["batch_pipeline_per_sample_s"] = _timed(lambda: list(pipe.reconstruct_many(many, batch)), repeats) / batch
+        figures["batch_pipeline_per_sample_s"] = (
+            _timed(lambda: list(pipe.reconstruct_many(many, batch)), repeats) / batch
+        )
     return figures
 
 
 def print_benchmark(figures: dict[str, float], checkpoint, batch: int, formats: Sequence[str]) -> None:
     enc = figures["encoder_s"]
-    print(f"checkpoint {checkpoint}, torch threads {torch.get_num_threads()}, batch {batch}, writing {','.join(formats)}")
+    print(
+        f"checkpoint {checkpoint}, torch threads {torch.get_num_threads()}, batch {batch}, writing {','.join(formats)}"
+    )
     rows = [
         ("end to end, one sample (decode, preprocess, model, postproc, write)", figures["end_to_end_s"]),
         ("  of which reconstruct() without writing", figures["reconstruct_s"]),
@@ -79,5 +83,7 @@ def print_benchmark(figures: dict[str, float], checkpoint, batch: int, formats: 
     ]
     for label, seconds in rows:
         print(f"  {label:<72} {seconds * 1e3:9.1f} ms   {seconds / enc:6.2f} x encoder")
-    print(f"  batch throughput: {1.0 / figures['batch_pipeline_per_sample_s']:.1f} samples/s "
-          f"(one at a time: {1.0 / figures['end_to_end_s']:.1f} samples/s end to end)")
+    print(
+        f"  batch throughput: {1.0 / figures['batch_pipeline_per_sample_s']:.1f} samples/s "
+        f"(one at a time: {1.0 / figures['end_to_end_s']:.1f} samples/s end to end)"
+    )

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import sys
 from typing import Optional, Sequence
 
 from rich.markup import escape
 
-from .common import err_console
 from ..contracts.errors import ReconError
 from ..run.host_memory import keep_freed_memory
+from .common import err_console
 
 # Each adds its commands through its own ``register(subparsers)``, in this order.
 COMMAND_MODULES: tuple[str, ...] = (

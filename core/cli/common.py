@@ -31,9 +31,11 @@ def print_evaluation(written, quiet: bool) -> None:
     r = written.report
     m, raw, trivial = r["metrics"], r["raw"], r["trivial"]
     err_console.print(
-        f"{r['split']} IoU {m['iou']:.4f} (raw {raw['iou']:.4f}) at threshold {r['threshold']:.3g} on {r['samples']} samples; "
+        f"{r['split']} IoU {m['iou']:.4f} (raw {raw['iou']:.4f}) at threshold {r['threshold']:.3g} "
+        f"on {r['samples']} samples; "
         f"all-empty predictor {trivial['all_empty']['iou']:.4f}, all-full predictor {trivial['all_full']['iou']:.4f}\n"
         f"voxel accuracy {m['voxel_accuracy']:.4f}, F-Score@1% {m['fscore_1pct']:.4f}, "
         f"Chamfer L1 {m['chamfer_l1']:.4f} (unit cube)\n"
-        f"report: {written.json} and {written.html}" + (f"; predictions: {written.predictions}" if written.predictions else "")
+        f"report: {written.json} and {written.html}"
+        + (f"; predictions: {written.predictions}" if written.predictions else "")
     )

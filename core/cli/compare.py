@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import err_console as console
 from ..evaluation.compare import compare, render
+from .common import err_console as console
 
 
 def cmd_compare(args: argparse.Namespace) -> int:

@@ -8,9 +8,9 @@ from pathlib import Path
 from rich.markup import escape
 from rich.table import Table
 
-from .common import console
 from ..config.data import SHAPE_KINDS
 from ..contracts.errors import DataError
+from .common import console
 
 
 def _generate(args: argparse.Namespace) -> int:

@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import print_evaluation
 from ..contracts.errors import PipelineError
 from ..evaluation.evaluate import evaluate_checkpoint
 from ..run.run_folder import RunFolder
+from .common import print_evaluation
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:

@@ -7,11 +7,11 @@ import json
 
 from rich.table import Table
 
-from .common import add_pipeline_args, console, err_console
 from ..config.jsonschema import pipeline_json_schema
 from ..config.loader import dump_pipeline, load_pipeline
 from ..contracts.stages import STAGE_BASES
 from ..registry import get_registry
+from .common import add_pipeline_args, console, err_console
 
 
 def _plugins(args: argparse.Namespace) -> int:

@@ -1,4 +1,4 @@
-"""``recon reconstruct`` and ``recon serve``: thin, over :mod:`.reconstruct`, :mod:`.outputs.export` and :mod:`.serve`."""
+"""``recon reconstruct``: a user's images of the views to voxels, meshes and a page (:mod:`recon.core.reconstruct`)."""
 
 from __future__ import annotations
 
@@ -9,32 +9,40 @@ from pathlib import Path
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from .common import console
 from ..reconstruct.export import FORMATS, parse_formats, write_outputs
 from ..reconstruct.pipeline import ReconstructionPipeline, samples_in, views_from_files
 from ..run.device import pick_device
+from .common import console
 
 
 def _describe(rec, out: Path, files) -> None:
-    console.print(f"[bold]{escape(rec.name)}[/bold]: {int(rec.occupancy.sum())} of {rec.occupancy.size} voxels "
-                  f"occupied at p >= {rec.threshold:g} -> {escape(str(out))}")
+    console.print(
+        f"[bold]{escape(rec.name)}[/bold]: {int(rec.occupancy.sum())} of {rec.occupancy.size} voxels "
+        f"occupied at p >= {rec.threshold:g} -> {escape(str(out))}"
+    )
     for view in rec.views:
         weight = "" if rec.weights is None else f"weight {rec.weights[view]:.3f}  "
         notes = "; ".join(rec.images[view].notes) or "used as given"
         console.print(f"  {view:<6} {weight}[dim]{escape(notes)}[/dim]", highlight=False)
     if rec.ignored:
-        console.print(f"  [yellow]ignored view(s) {', '.join(rec.ignored)}: the model's fuser takes only "
-                      "the views it was trained on[/yellow]")
+        console.print(
+            f"  [yellow]ignored view(s) {', '.join(rec.ignored)}: the model's fuser takes only "
+            "the views it was trained on[/yellow]"
+        )
     console.print(f"  [dim]wrote {', '.join(files)}[/dim]", highlight=False)
 
 
 def _reconstruct(args: argparse.Namespace) -> int:
     formats = parse_formats(args.format)
-    pipe = ReconstructionPipeline.from_checkpoint(args.checkpoint, threshold=args.threshold, aspect=args.aspect,
-                                                  device=pick_device(args.device))
-    console.print(f"[dim]model from {escape(str(args.checkpoint))}: views {', '.join(pipe.trained_views)}, "
-                  f"{pipe.image_size} px, {pipe.model.resolution}^3, postproc {pipe.postproc!r}, "
-                  f"threshold {pipe.threshold:g} ({pipe.threshold_source})[/dim]", highlight=False)
+    pipe = ReconstructionPipeline.from_checkpoint(
+        args.checkpoint, threshold=args.threshold, aspect=args.aspect, device=pick_device(args.device)
+    )
+    console.print(
+        f"[dim]model from {escape(str(args.checkpoint))}: views {', '.join(pipe.trained_views)}, "
+        f"{pipe.image_size} px, {pipe.model.resolution}^3, postproc {pipe.postproc!r}, "
+        f"threshold {pipe.threshold:g} ({pipe.threshold_source})[/dim]",
+        highlight=False,
+    )
     if args.views:
         samples = [("sample", views_from_files(args.views))]
     else:
@@ -60,17 +68,33 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("reconstruct", help="reconstruct a voxel grid from your own images of the views")
     p.add_argument("--checkpoint", required=True, type=Path, help="a checkpoint written by `recon train`")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--views", nargs="+", metavar="IMAGE",
-                     help="images named by view (front.png, left.jpg, ...) or all views in the model's order")
-    src.add_argument("--views-dir", type=Path, metavar="DIR",
-                     help="a folder of view images, of sample folders, or a dataset (samples/<id>/)")
+    src.add_argument(
+        "--views",
+        nargs="+",
+        metavar="IMAGE",
+        help="images named by view (front.png, left.jpg, ...) or all views in the model's order",
+    )
+    src.add_argument(
+        "--views-dir",
+        type=Path,
+        metavar="DIR",
+        help="a folder of view images, of sample folders, or a dataset (samples/<id>/)",
+    )
     p.add_argument("--out", required=True, type=Path, help="output folder (one subfolder per sample in batch mode)")
     p.add_argument("--format", default=",".join(FORMATS), help=f"comma-separated: {', '.join(FORMATS)} or all")
     p.add_argument("--threshold", type=float, help="binarise at p >= T (default: the checkpoint's declared threshold)")
-    p.add_argument("--mesh", choices=["blocky", "smooth"], default="blocky",
-                   help="blocky: exposed voxel faces; smooth: marching cubes")
-    p.add_argument("--aspect", choices=["pad", "crop"], default="pad",
-                   help="non-square images: pad on their border colour (default) or centre-crop")
+    p.add_argument(
+        "--mesh",
+        choices=["blocky", "smooth"],
+        default="blocky",
+        help="blocky: exposed voxel faces; smooth: marching cubes",
+    )
+    p.add_argument(
+        "--aspect",
+        choices=["pad", "crop"],
+        default="pad",
+        help="non-square images: pad on their border colour (default) or centre-crop",
+    )
     p.add_argument("--batch-size", type=int, default=8, help="samples per forward pass in batch mode")
     p.add_argument("--device", default="cpu", help="cpu (default), auto, cuda or cuda:N")
     p.add_argument("-v", "--verbose", action="store_true", help="describe every sample in batch mode")

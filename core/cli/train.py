@@ -6,9 +6,9 @@ import argparse
 import time
 from pathlib import Path
 
+from ..contracts.errors import PipelineError, ReconError
 from .common import add_pipeline_args, print_evaluation
 from .common import err_console as console
-from ..contracts.errors import PipelineError, ReconError
 
 
 def _training_args(p: argparse.ArgumentParser) -> None:
@@ -97,7 +97,11 @@ def _launch(args: argparse.Namespace) -> int:
     for flag, value in (("--out", args.out), ("--resume", args.resume)):
         if value is not None:
             argv += [flag, str(value)]
-    argv += [flag for flag, on in (("--quiet", args.quiet), ("--save-predictions", getattr(args, "save_predictions", False))) if on]
+    argv += [
+        flag
+        for flag, on in (("--quiet", args.quiet), ("--save-predictions", getattr(args, "save_predictions", False)))
+        if on
+    ]
     return distributed.launch(args.nproc, argv)
 
 
@@ -107,14 +111,19 @@ def _train(args: argparse.Namespace):
     trainer = _trainer(args)
     d = trainer.display
     where = f"{trainer.dist.world} processes ({trainer.device.type})" if trainer.dist.active else trainer.device
-    d.print(f"training '{trainer.spec.name}' on {where}: {len(trainer.train_set)} train, "
-            f"{len(trainer.val_set)} val samples from {trainer.data_root}; run folder {trainer.run.root}")
+    d.print(
+        f"training '{trainer.spec.name}' on {where}: {len(trainer.train_set)} train, "
+        f"{len(trainer.val_set)} val samples from {trainer.data_root}; run folder {trainer.run.root}"
+    )
     try:
         result = trainer.fit()
     finally:
         distributed.shutdown()
-    d.print(f"{result.stopped} after {result.epochs} epochs: best val IoU {result.best_val_iou:.4f} "
-            f"(epoch {result.best_epoch + 1}), threshold {result.threshold:.3g}; checkpoints in {result.run.root / 'checkpoints'}")
+    d.print(
+        f"{result.stopped} after {result.epochs} epochs: best val IoU {result.best_val_iou:.4f} "
+        f"(epoch {result.best_epoch + 1}), threshold {result.threshold:.3g}; "
+        f"checkpoints in {result.run.root / 'checkpoints'}"
+    )
     return trainer, result
 
 
@@ -134,8 +143,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     trainer, result = _train(args)
     if not trainer.dist.is_main:  # rank 0 evaluates; the others are done
         return 0
-    written = evaluate_checkpoint(result.run.best, data=trainer.data_root, save_predictions=args.save_predictions,
-                                  quiet=args.quiet)
+    written = evaluate_checkpoint(
+        result.run.best, data=trainer.data_root, save_predictions=args.save_predictions, quiet=args.quiet
+    )
     print_evaluation(written, args.quiet)
     if not args.quiet:
         console.print(f"done in {time.perf_counter() - start:.0f} s")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import Literal, Optional
 
 from pydantic import Field, field_validator
 
@@ -108,7 +108,9 @@ class DataSpec(Strict):
         default_factory=lambda: StageSpec(type="synthetic"),
         description="where the samples come from: a dataset plugin (synthetic, folder, r2n2_shapenet, ...)",
     )
-    root: Optional[Path] = Field(None, description="dataset folder; the synthetic source generates it there when absent")
+    root: Optional[Path] = Field(
+        None, description="dataset folder; the synthetic source generates it there when absent"
+    )
     samples: int = Field(1000, ge=1)
     seed: int = 0
     resolution: Literal[16, 32, 64, 128] = 64

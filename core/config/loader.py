@@ -52,7 +52,9 @@ def _merge(base: dict, top: dict) -> dict:
     out = copy.deepcopy(base)
     for key, value in top.items():
         old = out.get(key)
-        retyped = isinstance(value, dict) and isinstance(old, dict) and value.get("type", old.get("type")) != old.get("type")
+        retyped = (
+            isinstance(value, dict) and isinstance(old, dict) and value.get("type", old.get("type")) != old.get("type")
+        )
         if isinstance(value, dict) and isinstance(old, dict) and not retyped:
             out[key] = _merge(out[key], value)
         else:
@@ -163,6 +165,9 @@ def format_validation(error: ValidationError, model: type[BaseModel], unknown_wo
             lines.append(f"  - {key}: unknown {unknown_word}" + (f" (did you mean {hint!r}?)" if hint else ""))
         elif err["type"] == "missing":
             lines.append(f"  - {key}: missing")
+        elif not loc and err["type"] == "value_error":
+            # A check across several settings (a model validator): its message names them.
+            lines.append(f"  - {err['ctx']['error']}")
         else:
             lines.append(f"  - {key}: {err['msg']} (got {err['input']!r})")
     return lines
@@ -173,9 +178,11 @@ def _without_retired(params: dict[str, Any], entry, stage: str, where: str) -> d
     retired = {k: v for k, v in params.items() if k in entry.cls.retired and k not in entry.cls.Params.model_fields}
     for key, value in retired.items():
         if value != entry.cls.retired[key]:
-            raise PipelineError(f"{stage} {entry.name!r} at {where}: parameter {key!r} was taken out of recon; "
-                                f"this pipeline sets it to {value!r}, which this version cannot build (it loads "
-                                f"only with {entry.cls.retired[key]!r}); use the recon version it was written with")
+            raise PipelineError(
+                f"{stage} {entry.name!r} at {where}: parameter {key!r} was taken out of recon; "
+                f"this pipeline sets it to {value!r}, which this version cannot build (it loads "
+                f"only with {entry.cls.retired[key]!r}); use the recon version it was written with"
+            )
     return {k: v for k, v in params.items() if k not in retired}
 
 
@@ -201,7 +208,10 @@ def resolve_stage(stage: str, spec: dict[str, Any], where: str, origin: str, reg
             node = node[part]
         sub_where = f"{where}.params." + _path(sub_path)
         # Keep the child's own keys beside type/params (a composite term's weight, say).
-        node[sub_path[-1]] = {**node[sub_path[-1]], **resolve_stage(sub_stage, node[sub_path[-1]], sub_where, origin, registry)}
+        node[sub_path[-1]] = {
+            **node[sub_path[-1]],
+            **resolve_stage(sub_stage, node[sub_path[-1]], sub_where, origin, registry),
+        }
     return {"type": entry.name, "params": resolved}
 
 

@@ -10,8 +10,8 @@ from typing import Literal, Optional, Union
 
 from pydantic import Field
 
-from .data import DataSpec
 from ..contracts.nodes import StageSpec, Strict
+from .data import DataSpec
 
 
 class ModelSpec(Strict):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Iterable, NamedTuple, Optional, Sequence
+from typing import Any, ClassVar, Iterable, NamedTuple, Optional
 
 import numpy as np
 import torch
@@ -66,23 +66,17 @@ class Encoder(Stage, nn.Module):
     # An encoder that also reads the views' silhouettes ``[B, V, H, W]`` (a visual hull, say)
     # sets this; the reconstructor then passes ``masks=`` and refuses a batch without them.
     uses_masks: ClassVar[bool] = False
-    # An encoder whose views look at each other through their cameras sets this; it is then
-    # passed ``views=``, the batch's view names.
-    uses_views: ClassVar[bool] = False
 
     def forward(self, images: torch.Tensor, masks: Optional[torch.Tensor] = None) -> torch.Tensor:  # pragma: no cover
         raise NotImplementedError
 
-    def encode(self, images: torch.Tensor, views: Sequence[str], masks: Optional[torch.Tensor] = None) -> torch.Tensor:
+    def encode(self, images: torch.Tensor, masks: Optional[torch.Tensor] = None) -> torch.Tensor:
         """``forward`` with what this encoder reads besides the images: every caller's one way in."""
-        kwargs: dict[str, Any] = {}
-        if self.uses_masks:
-            if masks is None:
-                raise ShapeError(f"encoder {self.name!r} reads the views' masks, but none were given")
-            kwargs["masks"] = masks
-        if self.uses_views:
-            kwargs["views"] = tuple(views)
-        return self(images, **kwargs)
+        if not self.uses_masks:
+            return self(images)
+        if masks is None:
+            raise ShapeError(f"encoder {self.name!r} reads the views' masks, but none were given")
+        return self(images, masks=masks)
 
 
 class FusionOutput(NamedTuple):
@@ -100,12 +94,7 @@ class Fuser(Stage, nn.Module):
     out_spec: FeatureSpec
     # Whether the fuser serves any subset of the views it was built for, e.g. at inference.
     any_views: ClassVar[bool] = True
-    # A fuser that also reads the views' images ``[B, V, 3, H, W]`` themselves (to compare their
-    # colours at a finer grid than the encoder's maps, say) sets this; the reconstructor then
-    # passes ``images=``.
-    uses_images: ClassVar[bool] = False
-
-    def forward(self, features: torch.Tensor, views: tuple[str, ...], images: Optional[torch.Tensor] = None) -> FusionOutput:  # pragma: no cover
+    def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:  # pragma: no cover
         raise NotImplementedError
 
     def auxiliary_losses(self, aux: dict[str, Any], target: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -16,9 +16,9 @@ import torch
 from torchvision.transforms.v2 import InterpolationMode
 from torchvision.transforms.v2 import functional as F
 
+from ..config.data import AugmentSpec
 from ..contracts.geometry import view_symmetries
 from .render import background, to_uint8
-from ..config.data import AugmentSpec
 
 
 def _uniform(g: torch.Generator | None, low: float, high: float) -> float:

@@ -14,12 +14,13 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from ..config.data import AugmentSpec
 from ..contracts.errors import DataError
-from ..contracts.images import normalize
 from ..contracts.geometry import VIEW_NAMES, ViewError, check_views, view_symmetries
+from ..contracts.images import normalize
 from . import layout
 from .augment import Augmenter
-from ..config.data import AugmentSpec
+
 
 class MultiViewDataset(Dataset):
     """Samples of one split of a dataset folder.

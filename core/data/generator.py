@@ -20,13 +20,13 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
 from rich.text import Text
 
+from ..config.data import DataSpec
 from ..contracts.errors import PipelineError
 from . import layout
 from .points import sample_surface, surface_mesh
 from .pose import random_pose, rest_on_layer
 from .render import random_appearance, render_view
 from .shapes import random_shape
-from ..config.data import DataSpec
 from .split import stratified_split
 from .voxelize import voxelize
 

@@ -20,9 +20,9 @@ from typing import Literal, Union
 import cv2
 import numpy as np
 
+from ..contracts.errors import DataError
 from ..contracts.images import IMAGENET_MEAN
 from .layout import PNG_END
-from ..contracts.errors import DataError
 
 # 64 megapixels: beyond any camera a person would photograph an object with, and a 3-channel
 # 16-bit decode of it still fits in 400 MB.
@@ -51,7 +51,8 @@ class LoadedImage:
 
 def _check_before_decoding(data: bytes, where: str, max_pixels: int) -> None:
     """Refuse an empty file, a non-image, or more than ``max_pixels``, from the header alone."""
-    from PIL import Image as PILImage, UnidentifiedImageError
+    from PIL import Image as PILImage
+    from PIL import UnidentifiedImageError
 
     if not data:
         raise DataError(f"{where} is empty (0 bytes); expected an image file such as a PNG")

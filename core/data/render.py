@@ -14,10 +14,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..config.data import BACKGROUND_KINDS as BACKGROUNDS
 from ..contracts.geometry import VIEWS
 from .pose import Pose
 from .shapes import Shape
-from ..config.data import BACKGROUND_KINDS as BACKGROUNDS
+
 PATTERNS: tuple[str, ...] = ("plain", "stripes", "checks", "bands")
 
 HIT_EPS = 1e-4  # local units: the object's largest side is about 1
@@ -112,7 +113,14 @@ def trace(shape: Shape, pose: Pose, origins: np.ndarray, direction: np.ndarray) 
         points[idx[done]] = p[done]
         tau = tau + dist
         going = ~done & (tau < t_exit)
-        idx, tau, t_exit, start, last_p, last_dist = idx[going], tau[going], t_exit[going], start[going], p[going], dist[going]
+        idx, tau, t_exit, start, last_p, last_dist = (
+            idx[going],
+            tau[going],
+            t_exit[going],
+            start[going],
+            p[going],
+            dist[going],
+        )
         if not len(idx):
             break
     else:
@@ -146,7 +154,10 @@ def shade(shape: Shape, pose: Pose, local: np.ndarray, look: Appearance) -> np.n
 
 def background(kind: str, size: int, rng: np.random.Generator) -> np.ndarray:
     """A random background ``[size, size, 3]`` float RGB in [0, 1] of the given kind."""
-    c0, c1 = np.asarray(_random_colour(rng, (0.0, 0.8), (0.2, 1.0))), np.asarray(_random_colour(rng, (0.0, 0.8), (0.2, 1.0)))
+    c0, c1 = (
+        np.asarray(_random_colour(rng, (0.0, 0.8), (0.2, 1.0))),
+        np.asarray(_random_colour(rng, (0.0, 0.8), (0.2, 1.0))),
+    )
     if kind == "flat":
         return np.broadcast_to(c0, (size, size, 3)).copy()
     yy, xx = np.meshgrid(np.linspace(0, 1, size), np.linspace(0, 1, size), indexing="ij")
@@ -164,7 +175,7 @@ def background(kind: str, size: int, rng: np.random.Generator) -> np.ndarray:
         w = _smooth_noise(rng, size, int(rng.integers(3, 12)))
     elif kind == "texture":
         # A photo-like clutter: fractal noise over several octaves, plus fine grain.
-        w = sum(_smooth_noise(rng, size, 2 ** o * 3) * 0.5 ** o for o in range(5))
+        w = sum(_smooth_noise(rng, size, 2**o * 3) * 0.5**o for o in range(5))
         w = (w - w.min()) / max(np.ptp(w), 1e-9)
         w = np.clip(w + rng.normal(0, 0.04, w.shape), 0, 1)
     else:
@@ -181,8 +192,9 @@ def to_uint8(rgb: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(rgb * 255.0), 0, 255).astype(np.uint8)
 
 
-def render_view(shape: Shape, pose: Pose, look: Appearance, view: str, size: int,
-                rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def render_view(
+    shape: Shape, pose: Pose, look: Appearance, view: str, size: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """The RGB image ``[size, size, 3]`` uint8 and the mask ``[size, size]`` uint8 (255 = object)."""
     origins, direction = view_rays(view, size)
     hit, local = trace(shape, pose, origins, direction)

@@ -6,7 +6,8 @@ Launching::
     torchrun --nproc-per-node 4 -m recon.core.cli train PIPELINE ...
     # several machines: the same command on each, with torchrun's usual rendezvous
     torchrun --nnodes 2 --node-rank K --nproc-per-node 8 --rdzv-backend c10d \\
-             --rdzv-endpoint HOST:29500 --rdzv-id JOB -m recon.core.cli train PIPELINE --data SHARED/DATA --out SHARED/RUN
+             --rdzv-endpoint HOST:29500 --rdzv-id JOB -m recon.core.cli train PIPELINE \
+             --data SHARED/DATA --out SHARED/RUN
 
 What changes with N processes:
 
@@ -122,8 +123,10 @@ def wrap(model: torch.nn.Module, device: torch.device, ctx: Context, sync_batchn
         return model
     if sync_batchnorm:
         if device.type != "cuda":
-            raise PipelineError("train.sync_batchnorm needs CUDA: torch's SyncBatchNorm refuses CPU tensors; "
-                                "on the CPU each process normalises over its own batch")
+            raise PipelineError(
+                "train.sync_batchnorm needs CUDA: torch's SyncBatchNorm refuses CPU tensors; "
+                "on the CPU each process normalises over its own batch"
+            )
         # The converted layers keep the same Parameter objects, so the optimiser still holds them.
         model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
     ids = [device.index] if device.type == "cuda" else None
@@ -187,8 +190,22 @@ def free_port() -> int:
 
 def launch(nproc: int, argv: Sequence[str]) -> int:
     """Run ``recon ARGV`` in ``nproc`` processes on this machine through torchrun; its exit status."""
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nnodes", "1", "--nproc-per-node", str(nproc),
-           "--master-addr", "127.0.0.1", "--master-port", str(free_port()), "-m", "recon.core.cli", *argv]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nnodes",
+        "1",
+        "--nproc-per-node",
+        str(nproc),
+        "--master-addr",
+        "127.0.0.1",
+        "--master-port",
+        str(free_port()),
+        "-m",
+        "recon.core.cli",
+        *argv,
+    ]
     env = dict(os.environ)
     # torchrun's default of one thread per process would starve the CPU ones; split the cores.
     env.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // nproc)))

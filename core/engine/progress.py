@@ -15,7 +15,11 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 def _duration(seconds: float) -> str:
     seconds = int(round(seconds))
-    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}" if seconds >= 3600 else f"{seconds // 60}:{seconds % 60:02d}"
+    return (
+        f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+        if seconds >= 3600
+        else f"{seconds // 60}:{seconds % 60:02d}"
+    )
 
 
 class TrainingDisplay:
@@ -40,8 +44,13 @@ class TrainingDisplay:
         if not self.live:
             return
         self._bar = Progress(
-            TextColumn(f"epoch {epoch + 1}/{self.epochs}"), BarColumn(), MofNCompleteColumn(),
-            TextColumn("{task.fields[status]}"), TimeElapsedColumn(), console=self.console, transient=True,
+            TextColumn(f"epoch {epoch + 1}/{self.epochs}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[status]}"),
+            TimeElapsedColumn(),
+            console=self.console,
+            transient=True,
         )
         self._bar.start()
         self._task = self._bar.add_task("train", total=steps, completed=done, status="")
@@ -54,8 +63,11 @@ class TrainingDisplay:
         # Time left: this epoch at its own pace, later epochs at the pace of this one.
         per_step = elapsed / max(step - self._done, 1)
         left = per_step * ((self._steps - step) + self._steps * self._later_epochs)
-        self._bar.update(self._task, completed=step, status=(
-            f"loss {loss:.4f}  {self._samples / elapsed:.1f} samples/s  ~{_duration(left)} left"))
+        self._bar.update(
+            self._task,
+            completed=step,
+            status=(f"loss {loss:.4f}  {self._samples / elapsed:.1f} samples/s  ~{_duration(left)} left"),
+        )
 
     def end_epoch(self, record: dict, best: float) -> None:
         self.close()

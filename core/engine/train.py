@@ -31,16 +31,23 @@ from ..evaluation.evaluate import val_threshold
 from ..evaluation.metrics import binarize, classification_scores, confusion_matrix
 from ..evaluation.thresholds import ThresholdSweep, choose_threshold
 from ..model.builder import build_loss, build_model
-from . import distributed
-from .average import WeightAverage
-from ..run.checkpoint import (read_checkpoint, rng_state, save_checkpoint, set_rng_state, stored_pipeline,
-                         update_checkpoint, without_pretrained)
+from ..run.checkpoint import (
+    read_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+    stored_pipeline,
+    update_checkpoint,
+    without_pretrained,
+)
 from ..run.datasets import open_split
 from ..run.device import fast_layout, free_cached_memory, grad_scaler, make_optimizer, pick_device, precision_note
 from ..run.loader import make_loader, to_device
 from ..run.predict import forward, predict
-from .progress import TrainingDisplay
 from ..run.run_folder import RunFolder
+from . import distributed
+from .average import WeightAverage
+from .progress import TrainingDisplay
 
 
 class NonFiniteLoss(ReconError):
@@ -195,12 +202,14 @@ class Trainer:
 
     def _load_state(self, state: dict) -> None:
         if self.optimizer is None or "optimizer" not in state:
-            raise CheckpointError(f"{self.run.last} holds no training state to resume: its pipeline has nothing to train")
+            raise CheckpointError(f"{self.run.last} holds no training state to resume: "
+                                  "its pipeline has nothing to train")
         saved_world = state.get("world_size", 1)
         if state.get("step", 0) and saved_world != self.dist.world:
             raise CheckpointError(
                 f"{self.run.last} was saved mid-epoch by {saved_world} process(es), and its step counts their "
-                f"global batches; resume it with --nproc {saved_world} (from an epoch boundary any number will do)")
+                f"global batches; resume it with --nproc {saved_world} (from an epoch boundary any number will do)"
+            )
         try:
             if self.average is not None:
                 self.model.load_state_dict(state["trained_model"])
@@ -258,8 +267,9 @@ class Trainer:
         val = self._validate()
         self.best_iou, self.best_epoch, self.threshold = val["val_iou"], 0, val["val_threshold"]
         for path in (self.run.best, self.run.last) if self.dist.is_main else ():
-            save_checkpoint(path, spec=self.spec, model=self.model, epoch=0, threshold=self.threshold,
-                            threshold_source="val-raw")
+            save_checkpoint(
+                path, spec=self.spec, model=self.model, epoch=0, threshold=self.threshold, threshold_source="val-raw"
+            )
         self.display.print(f"nothing to train in '{self.spec.name}': val IoU {self.best_iou:.4f}")
         self._store_val_threshold()
         return TrainResult(self.run, 0, 0, self.best_iou, self.threshold, "nothing to train")
@@ -273,9 +283,14 @@ class Trainer:
             return
         self.model.load_state_dict(read_checkpoint(self.run.best)["model"])
         self.threshold, sweep = val_threshold(self.model, self.spec, self.data_root, self.device)
-        update_checkpoint(self.run.best, threshold=self.threshold, threshold_source="val",
-                          val_sweep={str(k): v for k, v in sweep.items()}, val_sweep_of=list(self.spec.eval.sweep),
-                          val_symmetries=self.spec.eval.symmetries)
+        update_checkpoint(
+            self.run.best,
+            threshold=self.threshold,
+            threshold_source="val",
+            val_sweep={str(k): v for k, v in sweep.items()},
+            val_sweep_of=list(self.spec.eval.sweep),
+            val_symmetries=self.spec.eval.symmetries,
+        )
 
     def _global_batch(self) -> int:
         return self.cfg.batch_size * self.dist.world
@@ -292,10 +307,19 @@ class Trainer:
         n_batches = self._batches_per_epoch()
         windows = math.ceil(n_batches / t.accumulation_steps)
         size = self._global_batch()
-        loader = make_loader(self.train_set, t.batch_size, self.spec.data.num_workers, seed=t.seed, epoch=self.epoch,
-                             shuffle=True, start=self.step * t.accumulation_steps * size,
-                             drop_last=len(self.train_set) >= size, rank=self.dist.rank, world=self.dist.world,
-                             pin_memory=device.type == "cuda")
+        loader = make_loader(
+            self.train_set,
+            t.batch_size,
+            self.spec.data.num_workers,
+            seed=t.seed,
+            epoch=self.epoch,
+            shuffle=True,
+            start=self.step * t.accumulation_steps * size,
+            drop_last=len(self.train_set) >= size,
+            rank=self.dist.rank,
+            world=self.dist.world,
+            pin_memory=device.type == "cuda",
+        )
         self.display.start_epoch(self.epoch, windows, done=self.step)
         start = time.perf_counter()
         self.model.train()
@@ -383,8 +407,11 @@ class Trainer:
 
     def _non_finite(self, value: float, terms: dict[str, torch.Tensor]) -> None:
         detail = ", ".join(f"{k}={float(v):.4g}" for k, v in terms.items())
-        kept = (f"{self.run.last} holds the last good state (after epoch {self.epoch})" if self.run.last.exists()
-                else "no checkpoint was written yet")
+        kept = (
+            f"{self.run.last} holds the last good state (after epoch {self.epoch})"
+            if self.run.last.exists()
+            else "no checkpoint was written yet"
+        )
         raise NonFiniteLoss(
             f"the loss became {value} at epoch {self.epoch + 1}, step {self.step + 1} ({detail}); training stopped "
             f"and {kept}. Try a lower train.lr, train.grad_clip=1.0, or train.amp=false"
@@ -417,26 +444,36 @@ class Trainer:
             ious = sweep.compute()
         best = choose_threshold(ious)
         return {
-            "val_loss": loss / batches, "val_terms": {k: v / batches for k, v in terms.items()},
-            "val_iou": ious[best], "val_accuracy": classification_scores(confusion[best])["accuracy"],
-            "val_threshold": best, "time_val": time.perf_counter() - start,
+            "val_loss": loss / batches,
+            "val_terms": {k: v / batches for k, v in terms.items()},
+            "val_iou": ious[best],
+            "val_accuracy": classification_scores(confusion[best])["accuracy"],
+            "val_threshold": best,
+            "time_val": time.perf_counter() - start,
         }
 
-    def _val_across_ranks(self, loss: float, terms: dict[str, float], batches: int, sweep: ThresholdSweep,
-                          confusion: dict[float, np.ndarray]):
+    def _val_across_ranks(
+        self,
+        loss: float,
+        terms: dict[str, float],
+        batches: int,
+        sweep: ThresholdSweep,
+        confusion: dict[float, np.ndarray],
+    ):
         """The validation sums of all processes: the per-sample IoU means come back as sums over
         each process's samples, so the result is the mean over the whole split."""
         n = len(range(self.dist.rank, len(self.val_set), self.dist.world))
         ious = sweep.compute()
         thresholds = list(confusion)
-        flat = ([loss, batches, n, *terms.values(), *(ious[th] * n for th in thresholds)]
-                + [c for th in thresholds for c in confusion[th].ravel()])
+        flat = [loss, batches, n, *terms.values(), *(ious[th] * n for th in thresholds)] + [
+            c for th in thresholds for c in confusion[th].ravel()
+        ]
         s = distributed.all_sum(flat, self.device, self.dist)
         k, m = len(terms), len(thresholds)
         loss, batches, total = s[0], int(s[1]), s[2]
-        terms = dict(zip(terms, s[3:3 + k]))
-        ious = {th: float(v / total) for th, v in zip(thresholds, s[3 + k:3 + k + m])}
-        cells = s[3 + k + m:].astype(np.int64).reshape(m, 2, 2)
+        terms = dict(zip(terms, s[3 : 3 + k]))
+        ious = {th: float(v / total) for th, v in zip(thresholds, s[3 + k : 3 + k + m])}
+        cells = s[3 + k + m :].astype(np.int64).reshape(m, 2, 2)
         return float(loss), terms, batches, ious, dict(zip(thresholds, cells))
 
     def _record(self, val: dict[str, Any], train_seconds: float) -> dict[str, Any]:
@@ -448,7 +485,8 @@ class Trainer:
             **val,
             "lr": self.optimizer.param_groups[0]["lr"],
             "samples_per_s": s.samples / max(train_seconds, 1e-9),
-            "time_data": s.seconds["data"], "time_forward": s.seconds["forward"],
+            "time_data": s.seconds["data"],
+            "time_forward": s.seconds["forward"],
             "time_backward": s.seconds["backward"],
             "seconds": train_seconds + val["time_val"],
         }
@@ -460,8 +498,13 @@ class Trainer:
         writer = self.writer
         if writer is None:
             return
-        scalars = {"train/loss": record["loss"], "val/loss": record["val_loss"], "val/iou": record["val_iou"],
-                   "val/accuracy": record["val_accuracy"], "lr": record["lr"]}
+        scalars = {
+            "train/loss": record["loss"],
+            "val/loss": record["val_loss"],
+            "val/iou": record["val_iou"],
+            "val/accuracy": record["val_accuracy"],
+            "lr": record["lr"],
+        }
         scalars.update({f"train/{k}": v for k, v in record["terms"].items()})
         for key, value in scalars.items():
             writer.add_scalar(key, value, record["epoch"])
@@ -488,9 +531,16 @@ class Trainer:
         return Interrupted(message)
 
 
-def start(spec: PipelineSpec, data_root: Path, out: Optional[str | Path] = None, *, quiet: bool = False,
-          callbacks: Sequence[Callback] = ()) -> Trainer:
+def start(
+    spec: PipelineSpec,
+    data_root: Path,
+    out: Optional[str | Path] = None,
+    *,
+    quiet: bool = False,
+    callbacks: Sequence[Callback] = (),
+) -> Trainer:
     """A trainer for a fresh run in ``out`` (default ``runs/<pipeline>-<time>``)."""
+
     def new_folder() -> Path:
         run = RunFolder.new(out, spec.name)
         run.pipeline.write_text(dump_pipeline(spec))
@@ -501,8 +551,9 @@ def start(spec: PipelineSpec, data_root: Path, out: Optional[str | Path] = None,
     return Trainer(spec, data_root, run, quiet=quiet, callbacks=callbacks)
 
 
-def resume(run_dir: str | Path, data_root: Path | None = None, *, quiet: bool = False,
-           callbacks: Sequence[Callback] = ()) -> Trainer:
+def resume(
+    run_dir: str | Path, data_root: Path | None = None, *, quiet: bool = False, callbacks: Sequence[Callback] = ()
+) -> Trainer:
     """A trainer that continues the run in ``run_dir`` from its ``last.pt``, as if never stopped."""
     from ..run.datasets import dataset_root
 

@@ -18,12 +18,12 @@ import numpy as np
 import torch
 
 from ..config.schema import PipelineSpec
-from ..run.datasets import open_split
-from ..run.loader import make_loader
-from ..run.predict import predict
 from ..contracts.errors import PipelineError
 from ..contracts.geometry import ViewError, view_symmetries
 from ..model.builder import PostprocChain, build_postproc
+from ..run.datasets import open_split
+from ..run.loader import make_loader
+from ..run.predict import predict
 from .metrics import MetricAccumulator, binarize, classification_scores, confusion_matrix, iou
 from .thresholds import ThresholdSweep, choose_threshold
 

@@ -66,7 +66,9 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 def _metrics_table(report: dict[str, Any]) -> str:
     post, raw = report["metrics"], report["raw"]
     rows = [(label, post.get(key), raw.get(key)) for key, label in STANDARD_METRICS]
-    rows += [(f"IoU of the {name.replace('_', '-')} predictor", t["iou"], t["iou"]) for name, t in report["trivial"].items()]
+    rows += [
+        (f"IoU of the {name.replace('_', '-')} predictor", t["iou"], t["iou"]) for name, t in report["trivial"].items()
+    ]
     return _table(["metric", f"after post-processing ({report['postproc']})", "raw (threshold only)"], rows)
 
 
@@ -88,19 +90,28 @@ def _confusion(cm: Sequence[Sequence[int]]) -> go.Figure:
     total = sum(map(sum, cm)) or 1
     labels = ["empty", "occupied"]
     text = [[f"{v}<br>{v / total:.1%}" for v in row] for row in cm]
-    fig = go.Figure(go.Heatmap(z=cm, x=labels, y=labels, text=text, texttemplate="%{text}", colorscale="Blues",
-                               showscale=False))
-    fig.update_layout(title="confusion (voxels, after post-processing)", xaxis_title="predicted",
-                      yaxis_title="ground truth", yaxis_autorange="reversed", height=380, width=460)
+    fig = go.Figure(
+        go.Heatmap(z=cm, x=labels, y=labels, text=text, texttemplate="%{text}", colorscale="Blues", showscale=False)
+    )
+    fig.update_layout(
+        title="confusion (voxels, after post-processing)",
+        xaxis_title="predicted",
+        yaxis_title="ground truth",
+        yaxis_autorange="reversed",
+        height=380,
+        width=460,
+    )
     return fig
 
 
 def _per_kind(per_kind: dict[str, dict[str, Any]], raw: dict[str, dict[str, Any]]) -> go.Figure:
     kinds = list(per_kind)
-    fig = go.Figure([
-        go.Bar(x=kinds, y=[per_kind[k]["iou"] for k in kinds], name="after post-processing"),
-        go.Bar(x=kinds, y=[raw.get(k, {}).get("iou") for k in kinds], name="raw"),
-    ])
+    fig = go.Figure(
+        [
+            go.Bar(x=kinds, y=[per_kind[k]["iou"] for k in kinds], name="after post-processing"),
+            go.Bar(x=kinds, y=[raw.get(k, {}).get("iou") for k in kinds], name="raw"),
+        ]
+    )
     fig.update_layout(title="IoU per shape kind", yaxis_range=[0, 1], barmode="group", height=380)
     return fig
 
@@ -112,7 +123,9 @@ def _views_strip(root: Path, sid: str, views: Sequence[str]) -> str:
         if not path.is_file():
             continue
         data = base64.b64encode(path.read_bytes()).decode()
-        cells.append(f'<figure><img src="data:image/png;base64,{data}" alt="{view}"><figcaption>{view}</figcaption></figure>')
+        cells.append(
+            f'<figure><img src="data:image/png;base64,{data}" alt="{view}"><figcaption>{view}</figcaption></figure>'
+        )
     return f'<div class="views">{"".join(cells)}</div>'
 
 
@@ -127,30 +140,45 @@ figure { margin: 0; text-align: center; }
 </style>"""
 
 
-def write_html_report(report: dict[str, Any], records: Sequence[dict[str, Any]], examples, data_root: Path,
-                      views: Sequence[str], path: Path) -> None:
+def write_html_report(
+    report: dict[str, Any],
+    records: Sequence[dict[str, Any]],
+    examples,
+    data_root: Path,
+    views: Sequence[str],
+    path: Path,
+) -> None:
     """``report.html``: ``records`` are the run's metrics.jsonl lines, ``examples`` the samples to draw."""
     title = f"recon report: {report.get('pipeline', '')} on {report['split']}"
     t = report["threshold_info"]
     parts: list[Any] = [
-        _STYLE, f"<h1>{html.escape(title)}</h1>",
+        _STYLE,
+        f"<h1>{html.escape(title)}</h1>",
         f"<p>{report['samples']} samples of {html.escape(str(data_root))}; threshold {t['threshold']:.3g} "
         f"({'chosen on the validation split' if t['source'] == 'val' else 'declared in the pipeline'}); "
         f"checkpoint {html.escape(str(report.get('checkpoint', '')))}</p>",
-        "<h2>metrics</h2>", _metrics_table(report),
+        "<h2>metrics</h2>",
+        _metrics_table(report),
         "<h2>threshold sweep (mean IoU)</h2>",
-        _table(["threshold", "raw", "after post-processing"],
-               [(k, v, report["sweep"]["postproc"].get(k)) for k, v in report["sweep"]["raw"].items()]),
+        _table(
+            ["threshold", "raw", "after post-processing"],
+            [(k, v, report["sweep"]["postproc"].get(k)) for k, v in report["sweep"]["raw"].items()],
+        ),
     ]
     if len(report["per_views"]) > 1:
-        parts += ["<h2>IoU by number of views</h2>",
-                  _table(["views", "IoU"], [(", ".join(v["views"]), v["iou"]) for v in report["per_views"].values()])]
+        parts += [
+            "<h2>IoU by number of views</h2>",
+            _table(["views", "IoU"], [(", ".join(v["views"]), v["iou"]) for v in report["per_views"].values()]),
+        ]
     if records:
         parts.append(_curves(records))
     parts += [_confusion(report["confusion"]), _per_kind(report["per_kind"], report["raw"]["per_kind"])]
     if examples:
         parts.append(f"<h2>{report['split']} samples: views, ground truth and reconstruction</h2>")
     for ex in examples:
-        parts += [f"<h3>sample {ex.id} ({html.escape(ex.kind)}), IoU {ex.iou:.3f}</h3>", _views_strip(data_root, ex.id, views),
-                  voxel_figure({"ground truth": ex.truth, "reconstruction": ex.occupancy})]
+        parts += [
+            f"<h3>sample {ex.id} ({html.escape(ex.kind)}), IoU {ex.iou:.3f}</h3>",
+            _views_strip(data_root, ex.id, views),
+            voxel_figure({"ground truth": ex.truth, "reconstruction": ex.occupancy}),
+        ]
     write_html(parts, path, title=title)

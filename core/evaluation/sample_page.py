@@ -11,8 +11,8 @@ import cv2
 import numpy as np
 
 from ..contracts.geometry import VIEW_NAMES, check_views
-from ..outputs.viewer import voxel_figure, write_html
 from ..data import layout
+from ..outputs.viewer import voxel_figure, write_html
 
 
 def _img_tag(array: np.ndarray, caption: str) -> str:

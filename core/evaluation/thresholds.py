@@ -11,7 +11,7 @@ from typing import Iterable, Mapping
 import numpy as np
 
 from ..contracts.errors import ShapeError
-from .metrics import voxel_counts, iou_from_counts, as_occupancy, binarize, to_numpy
+from .metrics import as_occupancy, binarize, iou_from_counts, to_numpy, voxel_counts
 
 DEFAULT_THRESHOLDS: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(2, 19))  # 0.1..0.9
 
@@ -58,4 +58,6 @@ def choose_threshold(sweep: Mapping[float, float]) -> float:
     if not sweep:
         raise ValueError("cannot choose a threshold from an empty sweep")
     best = max(sweep.values())
-    return min((t for t, v in sweep.items() if v == best), key=lambda t: (round(abs(t - 0.5), 9), t))  # round: 0.7 - 0.5 < 0.5 - 0.3 in floats
+    return min(
+        (t for t, v in sweep.items() if v == best), key=lambda t: (round(abs(t - 0.5), 9), t)
+    )  # round: 0.7 - 0.5 < 0.5 - 0.3 in floats

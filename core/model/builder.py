@@ -15,8 +15,8 @@ from ..config.schema import PipelineSpec
 from ..contracts.errors import PipelineError
 from ..contracts.features import describe_kind
 from ..contracts.stages import BuildContext, PostProcessor
-from .reconstructor import Reconstructor
 from ..registry import build_stage, get_registry
+from .reconstructor import Reconstructor
 
 
 def context(spec: PipelineSpec) -> BuildContext:

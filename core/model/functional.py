@@ -16,15 +16,6 @@ def soft_overlap(logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tens
     return (p * g).sum(1), p.sum(1), g.sum(1)
 
 
-def fold_children(x: torch.Tensor, f: int) -> torch.Tensor:
-    """``[B, C, fD, fD, fD]`` to ``[B, C * f^3, D, D, D]``: each voxel's f^3 children as channels, in
-    the order :func:`unfold_children` reads them (channel by channel)."""
-    b, c, n = x.shape[:3]
-    d = n // f
-    x = x.reshape(b, c, d, f, d, f, d, f).permute(0, 1, 3, 5, 7, 2, 4, 6)
-    return x.reshape(b, c * f**3, d, d, d)
-
-
 def unfold_children(x: torch.Tensor, f: int) -> torch.Tensor:
     """``[B, f^3, D, D, D]`` (the children of each voxel, as channels) to ``[B, fD, fD, fD]``."""
     b, _, d = x.shape[:3]

@@ -77,8 +77,15 @@ def _is_nearest_x2(module: nn.Module) -> bool:
 
 
 def _is_same_3x3x3(conv: nn.Module) -> bool:
-    return isinstance(conv, nn.Conv3d) and conv.kernel_size == (3, 3, 3) and conv.stride == (1, 1, 1) \
-        and conv.padding == (1, 1, 1) and conv.dilation == (1, 1, 1) and conv.groups == 1 and conv.padding_mode == "zeros"
+    return (
+        isinstance(conv, nn.Conv3d)
+        and conv.kernel_size == (3, 3, 3)
+        and conv.stride == (1, 1, 1)
+        and conv.padding == (1, 1, 1)
+        and conv.dilation == (1, 1, 1)
+        and conv.groups == 1
+        and conv.padding_mode == "zeros"
+    )
 
 
 def upsampled_conv3d(x: torch.Tensor, conv: nn.Conv3d) -> torch.Tensor:
@@ -103,7 +110,7 @@ _PHASES = [(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)]
 def _windows(phases: torch.Tensor) -> list[torch.Tensor]:
     """Each phase's ``[B, O, d, h, w]`` of ``[B, 2, 2, 2, O, d+1, h+1, w+1]``: phase p of an axis reads index i + p."""
     d, h, w = (side - 1 for side in phases.shape[-3:])
-    return [phases[:, a, b, c, :, a:a + d, b:b + h, c:c + w] for a, b, c in _PHASES]
+    return [phases[:, a, b, c, :, a : a + d, b : b + h, c : c + w] for a, b, c in _PHASES]
 
 
 def _slots(fine: torch.Tensor, last: bool) -> list[torch.Tensor]:
@@ -127,8 +134,16 @@ class _Interleave(torch.autograd.Function):
         ctx.last, ctx.shape, ctx.stride = last, phases.shape, phases.stride()
         b, o = phases.shape[0], phases.shape[4]
         d, h, w = (2 * (side - 1) for side in phases.shape[-3:])
-        fine = torch.empty(b, o, d, h, w, dtype=phases.dtype, device=phases.device,
-                           memory_format=torch.channels_last_3d if last else torch.contiguous_format)
+        fine = torch.empty(
+            b,
+            o,
+            d,
+            h,
+            w,
+            dtype=phases.dtype,
+            device=phases.device,
+            memory_format=torch.channels_last_3d if last else torch.contiguous_format,
+        )
         for slot, window in zip(_slots(fine, last), _windows(phases)):
             slot.copy_(window)
         return fine

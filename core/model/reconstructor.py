@@ -52,8 +52,8 @@ class Reconstructor(nn.Module):
                 f"images must be [B, V, 3, H, W] with V = {len(views)} ({', '.join(views)}), "
                 f"got {list(images.shape)}"
             )
-        features = self.encoder.encode(images, views, masks)
-        fused = self.fuser(features, views, images=images) if self.fuser.uses_images else self.fuser(features, views)
+        features = self.encoder.encode(images, masks)
+        fused = self.fuser(features, views)
         return ReconOutput(self.decoder(fused.fused), fused.weights, fused.aux)
 
     def auxiliary_losses(self, out: ReconOutput, target: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -60,7 +60,9 @@ def voxel_figure(grids: Mapping[str, object], title: str | None = None) -> go.Fi
     return fig
 
 
-def write_html(parts: Union[go.Figure, str, Sequence[Union[go.Figure, str]]], path: PathLike, title: str = "recon") -> None:
+def write_html(
+    parts: Union[go.Figure, str, Sequence[Union[go.Figure, str]]], path: PathLike, title: str = "recon"
+) -> None:
     """Write figures and HTML fragments, in order, as one self-contained page.
 
     plotly.js is embedded once, with the first figure, so the page opens offline; strings are
@@ -76,7 +78,7 @@ def write_html(parts: Union[go.Figure, str, Sequence[Union[go.Figure, str]]], pa
         else:
             body.append(part)
     page = (
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+        '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
         f"<title>{html.escape(title)}</title>\n</head>\n<body>\n" + "\n".join(body) + "\n</body>\n</html>\n"
     )
     Path(path).write_text(page, encoding="utf-8")

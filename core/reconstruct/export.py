@@ -24,7 +24,7 @@ import numpy as np
 
 from ..contracts.errors import DataError
 from ..outputs.binvox import write_binvox
-from ..outputs.mesh import exposed_faces_mesh, export_mesh, marching_cubes_mesh
+from ..outputs.mesh import export_mesh, exposed_faces_mesh, marching_cubes_mesh
 from ..outputs.viewer import voxel_figure, write_html
 
 if TYPE_CHECKING:
@@ -93,7 +93,9 @@ def summary(rec: "Reconstruction", files: Sequence[str]) -> dict:
     }
 
 
-def write_outputs(rec: "Reconstruction", out: Path, formats: Sequence[str] = FORMATS, mesh: Mesh = "blocky") -> list[str]:
+def write_outputs(
+    rec: "Reconstruction", out: Path, formats: Sequence[str] = FORMATS, mesh: Mesh = "blocky"
+) -> list[str]:
     """Write ``rec`` into the folder ``out`` (created); returns the names of the files written."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -13,20 +13,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Iterator, Mapping, Optional, Sequence, Union
+from typing import Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
 
 import numpy as np
 import torch
 
-from ..data import layout
-from ..run.checkpoint import load_model, read_checkpoint
-from ..run.predict import probabilities
 from ..contracts.errors import DataError, ShapeError
 from ..contracts.geometry import VIEW_NAMES
+from ..contracts.images import normalize
+from ..data import layout
+from ..data.images import Aspect, ImageSource, LoadedImage, fit_square, read_image
 from ..model.builder import build_postproc
 from ..model.inference import optimise_for_inference
-from ..contracts.images import normalize
-from ..data.images import Aspect, ImageSource, LoadedImage, fit_square, read_image
+from ..run.checkpoint import load_model, read_checkpoint
+from ..run.predict import probabilities
 
 ViewSource = Union[ImageSource, LoadedImage]
 ViewsLike = Union[Mapping[str, ViewSource], Sequence[ViewSource]]
@@ -207,7 +207,8 @@ def views_in_folder(folder: Path) -> dict[str, Path]:
         view = path.stem.lower()
         if path.is_file() and view in VIEW_NAMES:
             if view in found:
-                raise DataError(f"duplicate view name {view!r} in {folder}: {found[view].name} and {path.name}; keep one")
+                raise DataError(f"duplicate view name {view!r} in {folder}: {found[view].name} and {path.name}; "
+                                "keep one")
             found[view] = path
     return found
 
@@ -236,7 +237,9 @@ def samples_in(root: Union[str, Path]) -> list[tuple[str, dict[str, Path]]]:
     if own:
         return [(root.name, own)]
     parent = root / layout.SAMPLES if (root / layout.SAMPLES).is_dir() else root
-    samples = [(d.name, views_in_folder(d)) for d in sorted(parent.iterdir()) if d.is_dir() and not d.name.startswith(".")]
+    samples = [
+        (d.name, views_in_folder(d)) for d in sorted(parent.iterdir()) if d.is_dir() and not d.name.startswith(".")
+    ]
     samples = [(name, views) for name, views in samples if views]
     if not samples:
         raise DataError(

@@ -24,8 +24,8 @@ from typing import Optional, Union
 
 from ..contracts.errors import ReconError
 from ..contracts.geometry import VIEW_NAMES
-from .export import HTML_FILE, OUTPUT_FILES, write_outputs
 from ..data.images import read_image
+from .export import HTML_FILE, OUTPUT_FILES, write_outputs
 from .pipeline import ReconstructionPipeline
 
 MAX_FILE_BYTES = 10 * 1024 * 1024
@@ -52,7 +52,9 @@ def parse_upload(content_type: str, body: bytes) -> dict[str, tuple[str, bytes]]
     """A multipart form to ``{view: (file name as sent, bytes)}``; field names must be view names."""
     if not content_type.startswith("multipart/form-data"):
         raise UploadError(f"expected a multipart/form-data upload, got {content_type or 'no content type'!r}")
-    message = BytesParser(policy=HTTP).parsebytes(b"Content-Type: " + content_type.encode("latin-1") + b"\r\n\r\n" + body)
+    message = BytesParser(policy=HTTP).parsebytes(
+        b"Content-Type: " + content_type.encode("latin-1") + b"\r\n\r\n" + body
+    )
     if not message.is_multipart():
         raise UploadError("the upload is not a valid multipart form")
     files: dict[str, tuple[str, bytes]] = {}
@@ -63,12 +65,18 @@ def parse_upload(content_type: str, body: bytes) -> dict[str, tuple[str, bytes]]
         if not data and part.get_filename() is None:
             continue  # an empty input of the form
         if field not in VIEW_NAMES:
-            raise UploadError(f"unknown form field {field!r} (file {filename!r}); the fields are the views: {', '.join(VIEW_NAMES)}")
+            raise UploadError(
+                f"unknown form field {field!r} (file {filename!r}); the fields are the views: {', '.join(VIEW_NAMES)}"
+            )
         if field in files:
-            raise UploadError(f"duplicate view name {field!r}: {files[field][0]!r} and {filename!r}; give each view once")
+            raise UploadError(
+                f"duplicate view name {field!r}: {files[field][0]!r} and {filename!r}; give each view once"
+            )
         if len(data) > MAX_FILE_BYTES:
-            raise UploadError(f"{filename!r} (view {field}) is {len(data):,} bytes, over the limit of {MAX_FILE_BYTES:,}",
-                              HTTPStatus.REQUEST_ENTITY_TOO_LARGE)
+            raise UploadError(
+                f"{filename!r} (view {field}) is {len(data):,} bytes, over the limit of {MAX_FILE_BYTES:,}",
+                HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
+            )
         files[field] = (filename, data)
     if not files:
         raise UploadError(f"no images in the upload; send one file per view ({', '.join(VIEW_NAMES)})")
@@ -98,9 +106,14 @@ class ReconServer(ThreadingHTTPServer):
             written = write_outputs(rec, self.out_dir / rid, FORMATS)
             self._prune()
         return {
-            "id": rid, "views": list(rec.views), "threshold": rec.threshold,
-            "occupied_voxels": int(rec.occupancy.sum()), "fusion_weights": rec.weights, "preprocessing": rec.notes,
-            "viewer": f"/r/{rid}/{HTML_FILE}", "files": {name: f"/r/{rid}/{name}" for name in written},
+            "id": rid,
+            "views": list(rec.views),
+            "threshold": rec.threshold,
+            "occupied_voxels": int(rec.occupancy.sum()),
+            "fusion_weights": rec.weights,
+            "preprocessing": rec.notes,
+            "viewer": f"/r/{rid}/{HTML_FILE}",
+            "files": {name: f"/r/{rid}/{name}" for name in written},
         }
 
     def _prune(self) -> None:
@@ -148,20 +161,26 @@ class Handler(BaseHTTPRequestHandler):
             self._json(HTTPStatus.NOT_FOUND, {"error": "not found"})
             return
         download = {} if file.suffix == ".html" else {"Content-Disposition": f'attachment; filename="{file.name}"'}
-        self._send(HTTPStatus.OK, file.read_bytes(), CONTENT_TYPES.get(file.suffix, "application/octet-stream"), download)
+        self._send(
+            HTTPStatus.OK, file.read_bytes(), CONTENT_TYPES.get(file.suffix, "application/octet-stream"), download
+        )
 
     def do_POST(self) -> None:
         try:
             if self.path != "/reconstruct":
                 raise UploadError("not found", HTTPStatus.NOT_FOUND)
-            self._json(HTTPStatus.OK, self.server.reconstruct(parse_upload(self.headers.get("Content-Type", ""), self._body())))
+            self._json(
+                HTTPStatus.OK, self.server.reconstruct(parse_upload(self.headers.get("Content-Type", ""), self._body()))
+            )
         except UploadError as e:
             self.close_connection = True  # an unread body may be left on the socket
             self._json(e.status, {"error": str(e)})
         except ReconError as e:  # an image or view set the model refuses: the visitor can fix it
             self._json(HTTPStatus.BAD_REQUEST, {"error": str(e)})
         except Exception:  # a bug: answer, then let the server log the traceback
-            self._json(HTTPStatus.INTERNAL_SERVER_ERROR, {"error": "internal error; the server's log has the traceback"})
+            self._json(
+                HTTPStatus.INTERNAL_SERVER_ERROR, {"error": "internal error; the server's log has the traceback"}
+            )
             raise
 
     def _body(self) -> bytes:
@@ -170,19 +189,29 @@ class Handler(BaseHTTPRequestHandler):
         except ValueError:
             raise UploadError("the upload needs a Content-Length", HTTPStatus.LENGTH_REQUIRED) from None
         if length > MAX_BODY_BYTES or length < 0:
-            raise UploadError(f"the upload is {length:,} bytes, over the limit of {MAX_BODY_BYTES:,} "
-                              f"({MAX_FILES} images of at most {MAX_FILE_BYTES:,} bytes)", HTTPStatus.REQUEST_ENTITY_TOO_LARGE)
+            raise UploadError(
+                f"the upload is {length:,} bytes, over the limit of {MAX_BODY_BYTES:,} "
+                f"({MAX_FILES} images of at most {MAX_FILE_BYTES:,} bytes)",
+                HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
+            )
         return self.rfile.read(length)
 
 
-def make_server(pipeline: ReconstructionPipeline, host: str = "127.0.0.1", port: int = 8000,
-                out_dir: Optional[Union[str, Path]] = None) -> ReconServer:
+def make_server(
+    pipeline: ReconstructionPipeline,
+    host: str = "127.0.0.1",
+    port: int = 8000,
+    out_dir: Optional[Union[str, Path]] = None,
+) -> ReconServer:
     """A server bound to ``(host, port)`` (port 0: any free port); run it with ``serve_forever()``."""
-    return ReconServer((host, port), pipeline, Path(out_dir) if out_dir else Path(tempfile.mkdtemp(prefix="recon-serve-")))
+    return ReconServer(
+        (host, port), pipeline, Path(out_dir) if out_dir else Path(tempfile.mkdtemp(prefix="recon-serve-"))
+    )
 
 
-def serve(checkpoint: Union[str, Path], host: str = "127.0.0.1", port: int = 8000,
-          out_dir: Optional[Union[str, Path]] = None) -> None:
+def serve(
+    checkpoint: Union[str, Path], host: str = "127.0.0.1", port: int = 8000, out_dir: Optional[Union[str, Path]] = None
+) -> None:
     server = make_server(ReconstructionPipeline.from_checkpoint(checkpoint), host, port, out_dir)
     print(f"recon serve: {server.url} (results in {server.out_dir}; Ctrl-C stops)")
     try:
@@ -195,11 +224,11 @@ def serve(checkpoint: Union[str, Path], host: str = "127.0.0.1", port: int = 800
 
 def page(pipeline: ReconstructionPipeline) -> str:
     views = list(pipeline.trained_views)
-    inputs = "".join(
-        f'<label>{v} <input type="file" name="{v}" accept="image/*"></label><br>' for v in views
-    )
-    return _PAGE.replace("{{INPUTS}}", inputs).replace("{{VIEWS}}", json.dumps(views)).replace(
-        "{{MAX_MB}}", str(MAX_FILE_BYTES // (1024 * 1024))
+    inputs = "".join(f'<label>{v} <input type="file" name="{v}" accept="image/*"></label><br>' for v in views)
+    return (
+        _PAGE.replace("{{INPUTS}}", inputs)
+        .replace("{{VIEWS}}", json.dumps(views))
+        .replace("{{MAX_MB}}", str(MAX_FILE_BYTES // (1024 * 1024)))
     )
 
 

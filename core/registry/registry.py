@@ -116,7 +116,11 @@ class StageRegistry:
             pass
         hint = suggest(str(name), self._entries)
         lines = [f"unknown {self.stage} {name!r}" + (f" at {where}" if where else "")]
-        lines.append(("  did you mean " + repr(hint) + "?  " if hint else "  ") + "available: " + _available(self._entries.values()))
+        lines.append(
+            ("  did you mean " + repr(hint) + "?  " if hint else "  ")
+            + "available: "
+            + _available(self._entries.values())
+        )
         raise PluginError("\n".join(lines))
 
     def names(self, pattern: str = "*") -> list[str]:

@@ -137,7 +137,8 @@ def update_checkpoint(path: str | Path, **fields: Any) -> None:
     _atomic_save(payload, Path(path))
 
 
-def load_model(path: str | Path, payload: Optional[dict[str, Any]] = None) -> tuple[PipelineSpec, Reconstructor, dict[str, Any]]:
+def load_model(path: str | Path,
+               payload: Optional[dict[str, Any]] = None) -> tuple[PipelineSpec, Reconstructor, dict[str, Any]]:
     """Rebuild the model from a checkpoint alone: ``(spec, model in eval mode, payload)``."""
     payload = payload or read_checkpoint(path)
     spec = stored_pipeline(payload, path)

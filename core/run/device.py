@@ -58,7 +58,9 @@ def precision_note(train: TrainSpec, device: torch.device) -> str:
     name = {None: "float32", torch.float16: "float16 autocast", torch.bfloat16: "bfloat16 autocast"}[dtype]
     why = ""
     if device.type == "cpu" and train.amp and train.amp_cpu_bfloat16 == "auto":
-        why = " (train.amp_cpu_bfloat16 auto: " + ("this CPU has native bfloat16)" if dtype else "this CPU has no native bfloat16)")
+        why = " (train.amp_cpu_bfloat16 auto: " + (
+            "this CPU has native bfloat16)" if dtype else "this CPU has no native bfloat16)"
+        )
     return f"training on {device} in {name}{why}"
 
 

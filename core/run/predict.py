@@ -26,8 +26,14 @@ def forward(model: torch.nn.Module, batch: dict, train: TrainSpec, device: torch
 
 
 @torch.inference_mode()
-def predict(model: torch.nn.Module, loader: DataLoader, train: TrainSpec, device: torch.device,
-            views: Sequence[str] | None = None, symmetries: bool = False) -> Iterator[tuple[dict, np.ndarray, ReconOutput]]:
+def predict(
+    model: torch.nn.Module,
+    loader: DataLoader,
+    train: TrainSpec,
+    device: torch.device,
+    views: Sequence[str] | None = None,
+    symmetries: bool = False,
+) -> Iterator[tuple[dict, np.ndarray, ReconOutput]]:
     """``(batch, probabilities [B, R, R, R] float32 numpy, the model's output on the device)`` for
     each batch.
 
@@ -43,8 +49,9 @@ def predict(model: torch.nn.Module, loader: DataLoader, train: TrainSpec, device
         yield batch, probs.cpu().numpy(), out
 
 
-def probabilities(run: Callable[[dict], ReconOutput], batch: dict,
-                  symmetries: bool = False) -> tuple[torch.Tensor, ReconOutput]:
+def probabilities(
+    run: Callable[[dict], ReconOutput], batch: dict, symmetries: bool = False
+) -> tuple[torch.Tensor, ReconOutput]:
     """The probabilities ``[B, R, R, R]`` of ``run`` (a batch to the model's output) on ``batch``,
     averaged over the views' symmetries if asked (:func:`turned_probabilities`), and the output on
     the batch as given: the one place evaluation, reconstruction and bench turn or do not."""

@@ -11,8 +11,21 @@ from typing import ClassVar
 
 from pydantic import Field
 
-from recon.core import (DATASETS_DIR, MANIFEST, VIEW_NAMES, DataError, DatasetSource, MultiViewDataset, Params,
-                        PipelineError, data_hash, generate_dataset, hookimpl, read_manifest)
+from recon.core import (
+    DATASETS_DIR,
+    MANIFEST,
+    VIEW_NAMES,
+    DataError,
+    DatasetSource,
+    DataSpec,
+    MultiViewDataset,
+    Params,
+    PipelineError,
+    data_hash,
+    generate_dataset,
+    hookimpl,
+    read_manifest,
+)
 
 
 class _ConventionsLayout(DatasetSource):
@@ -22,13 +35,21 @@ class _ConventionsLayout(DatasetSource):
         super().__init__(params, data)
         others = [v for v in data.views if v not in VIEW_NAMES]
         if others:
-            raise PipelineError(f"data.views names {', '.join(others)}, but data.source '{self.name}' holds only the "
-                                f"views of docs/conventions.md ({', '.join(VIEW_NAMES)}); a dataset's own views need its source")
+            raise PipelineError(
+                f"data.views names {', '.join(others)}, but data.source '{self.name}' holds only the "
+                f"views of docs/conventions.md ({', '.join(VIEW_NAMES)}); a dataset's own views need its source"
+            )
 
     def open(self, root: Path, split: str, augment: bool = False, load_points: bool = False):
         data = self.data
-        return MultiViewDataset(root, split, views=data.views, augment=data.augment if augment else None,
-                                image_size=data.image_size, load_points=load_points)
+        return MultiViewDataset(
+            root,
+            split,
+            views=data.views,
+            augment=data.augment if augment else None,
+            image_size=data.image_size,
+            load_points=load_points,
+        )
 
     def check(self, root: Path) -> dict:
         """The manifest of ``root``, refused when its grids or views do not fit the pipeline.
@@ -39,13 +60,18 @@ class _ConventionsLayout(DatasetSource):
         want = self.data
         problems = []
         if manifest.get("resolution") != want.resolution:
-            problems.append(f"its grids are {manifest.get('resolution')}^3, the pipeline's data.resolution is {want.resolution}")
+            problems.append(
+                f"its grids are {manifest.get('resolution')}^3, the pipeline's data.resolution is {want.resolution}"
+            )
         missing = [v for v in want.views if v not in manifest.get("views", want.views)]
         if missing:
             problems.append(f"it has no {', '.join(missing)} view(s) (it has {', '.join(manifest['views'])})")
         if problems:
-            raise DataError(f"dataset {root} does not match the pipeline's data section: " + "; ".join(problems)
-                            + f". {self.fix_hint}")
+            raise DataError(
+                f"dataset {root} does not match the pipeline's data section: "
+                + "; ".join(problems)
+                + f". {self.fix_hint}"
+            )
         return manifest
 
     fix_hint: ClassVar[str] = ""
@@ -69,7 +95,9 @@ class SyntheticSource(_ConventionsLayout):
 
 
 class FolderParams(Params):
-    root: Path = Field(description="a dataset folder in recon's layout (docs/conventions.md) (manifest.json, samples/<id>/)")
+    root: Path = Field(
+        description="a dataset folder in recon's layout (docs/conventions.md) (manifest.json, samples/<id>/)"
+    )
 
 
 class FolderSource(_ConventionsLayout):
@@ -83,8 +111,10 @@ class FolderSource(_ConventionsLayout):
 
     def prepare(self, root: Path, progress: bool = True) -> Path:
         if not (root / MANIFEST).is_file():
-            raise DataError(f"{root / MANIFEST} is missing: the folder source reads an existing dataset in the "
-                            "docs/conventions.md layout and never generates one (use data.source.type: synthetic for that)")
+            raise DataError(
+                f"{root / MANIFEST} is missing: the folder source reads an existing dataset in the "
+                "docs/conventions.md layout and never generates one (use data.source.type: synthetic for that)"
+            )
         self.check(root)
         return root
 

@@ -45,8 +45,17 @@ import torch
 from pydantic import Field, field_validator
 from torch.utils.data import Dataset
 
-from recon.core import (Augmenter, DATASETS_DIR, DataError, DatasetSource, Params, PipelineError, hookimpl, normalize,
-                        read_binvox)
+from recon.core import (
+    DATASETS_DIR,
+    Augmenter,
+    DataError,
+    DatasetSource,
+    Params,
+    PipelineError,
+    hookimpl,
+    normalize,
+    read_binvox,
+)
 
 VIEW_PREFIX = "r2n2"
 SPLITS = ("train", "val", "test")
@@ -84,8 +93,12 @@ class R2N2Params(Params):
     taxonomy_file: Path = Field(Path("ShapeNet.json"), description="Pix2Vox's split file; relative to the dataset root")
     views: int = Field(5, ge=1, le=24, description="views per sample: the first n at evaluation, n random in training")
     background: Background = Field(default_factory=Background)
-    crop: Optional[int] = Field(128, ge=1, description="centre crop (px) before the resize, as Pix2Vox; none: whole image")
-    skip_missing: bool = Field(False, description="skip models missing on disk (with a warning and a count) instead of failing")
+    crop: Optional[int] = Field(
+        128, ge=1, description="centre crop (px) before the resize, as Pix2Vox; none: whole image"
+    )
+    skip_missing: bool = Field(
+        False, description="skip models missing on disk (with a warning and a count) instead of failing"
+    )
 
 
 @dataclass(frozen=True)
@@ -113,10 +126,14 @@ def read_taxonomy(path: Path) -> list[dict]:
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise DataError(f"taxonomy file {path} is not valid JSON ({e})") from e
     if not isinstance(entries, list):
-        raise DataError(f"taxonomy file {path} holds a {type(entries).__name__}; expected a list of "
-                        "{taxonomy_id, taxonomy_name, train: [ids], val: [ids], test: [ids]}")
+        raise DataError(
+            f"taxonomy file {path} holds a {type(entries).__name__}; expected a list of "
+            "{taxonomy_id, taxonomy_name, train: [ids], val: [ids], test: [ids]}"
+        )
     for i, entry in enumerate(entries):
-        missing = [k for k in ("taxonomy_id", "taxonomy_name", *SPLITS) if not isinstance(entry, dict) or k not in entry]
+        missing = [
+            k for k in ("taxonomy_id", "taxonomy_name", *SPLITS) if not isinstance(entry, dict) or k not in entry
+        ]
         if missing:
             raise DataError(f"taxonomy file {path}: entry {i} has no {', '.join(missing)}")
     return entries
@@ -137,8 +154,10 @@ def read_cameras(path: Path) -> np.ndarray:
         except ValueError:
             values = []
         if len(values) != len(CAMERA_FIELDS) or not np.isfinite(values).all():
-            raise DataError(f"{path}:{number}: {line!r} is not a camera line; expected {len(CAMERA_FIELDS)} numbers: "
-                            + " ".join(CAMERA_FIELDS))
+            raise DataError(
+                f"{path}:{number}: {line!r} is not a camera line; expected {len(CAMERA_FIELDS)} numbers: "
+                + " ".join(CAMERA_FIELDS)
+            )
         rows.append(values)
     return np.asarray(rows, dtype=np.float32).reshape(-1, len(CAMERA_FIELDS))
 
@@ -157,17 +176,22 @@ def _check_model(entry: dict, model_id: str, renderings: Path, voxels: Path, vie
             raise DataError(f"model {tid}/{model_id} ({entry['taxonomy_name']}): {path} is missing ({what})")
     cameras = read_cameras(folder / METADATA)
     if len(cameras) < views:
-        raise DataError(f"model {tid}/{model_id}: {folder / METADATA} describes {len(cameras)} renderings; "
-                        f"the source needs {views} views")
+        raise DataError(
+            f"model {tid}/{model_id}: {folder / METADATA} describes {len(cameras)} renderings; "
+            f"the source needs {views} views"
+        )
     for i in range(len(cameras)):
         if not (folder / rendering_file(i)).is_file():
-            raise DataError(f"model {tid}/{model_id} ({entry['taxonomy_name']}): view {folder / rendering_file(i)} "
-                            f"is missing ({METADATA} describes {len(cameras)} renderings)")
+            raise DataError(
+                f"model {tid}/{model_id} ({entry['taxonomy_name']}): view {folder / rendering_file(i)} "
+                f"is missing ({METADATA} describes {len(cameras)} renderings)"
+            )
     return Model(tid, str(entry["taxonomy_name"]), model_id, folder, binvox, cameras)
 
 
-def index_split(taxonomy: list[dict], split: str, renderings: Path, voxels: Path, views: int,
-                skip_missing: bool) -> list[Model]:
+def index_split(
+    taxonomy: list[dict], split: str, renderings: Path, voxels: Path, views: int, skip_missing: bool
+) -> list[Model]:
     """The models of ``split`` found whole on disk; with ``skip_missing`` the others are counted and warned of."""
     models, skipped = [], []
     for entry in taxonomy:
@@ -176,12 +200,17 @@ def index_split(taxonomy: list[dict], split: str, renderings: Path, voxels: Path
                 models.append(_check_model(entry, str(model_id), renderings, voxels, views))
             except DataError as e:
                 if not skip_missing:
-                    raise DataError(f"{e} (listed in the {split} split; set data.source.params.skip_missing: true "
-                                    "to skip such models)") from e
+                    raise DataError(
+                        f"{e} (listed in the {split} split; set data.source.params.skip_missing: true "
+                        "to skip such models)"
+                    ) from e
                 skipped.append(str(e))
     if skipped:
-        warnings.warn(f"r2n2_shapenet: skipped {len(skipped)} of {len(models) + len(skipped)} {split} models "
-                      f"missing or broken on disk; first: {skipped[0]}", stacklevel=2)
+        warnings.warn(
+            f"r2n2_shapenet: skipped {len(skipped)} of {len(models) + len(skipped)} {split} models "
+            f"missing or broken on disk; first: {skipped[0]}",
+            stacklevel=2,
+        )
     return models
 
 
@@ -190,7 +219,9 @@ def _read_rgba(path: Path) -> np.ndarray:
     if array is None:
         raise DataError(f"{path} is not a readable image; expected an RGBA PNG")
     if array.ndim != 3 or array.shape[2] != 4:
-        raise DataError(f"{path} has no alpha channel (shape {array.shape}); expected an RGBA PNG (alpha 0 = background)")
+        raise DataError(
+            f"{path} has no alpha channel (shape {array.shape}); expected an RGBA PNG (alpha 0 = background)"
+        )
     return cv2.cvtColor(array, cv2.COLOR_BGRA2RGBA)
 
 
@@ -199,7 +230,7 @@ def _centre_crop(array: np.ndarray, size: Optional[int]) -> np.ndarray:
     if size is None or (h <= size and w <= size):
         return array
     top, left = max((h - size) // 2, 0), max((w - size) // 2, 0)
-    return array[top:top + size, left:left + size]
+    return array[top : top + size, left : left + size]
 
 
 def _resize(array: np.ndarray, size: int, nearest: bool) -> np.ndarray:
@@ -213,8 +244,17 @@ def _resize(array: np.ndarray, size: int, nearest: bool) -> np.ndarray:
 class R2N2Dataset(Dataset):
     """One split of ShapeNet in the R2N2 layout, as items of the batch contract."""
 
-    def __init__(self, models: list[Model], views: int, *, train: bool, params: R2N2Params, image_size: int,
-                 resolution: int, augmenter: Optional[Augmenter]):
+    def __init__(
+        self,
+        models: list[Model],
+        views: int,
+        *,
+        train: bool,
+        params: R2N2Params,
+        image_size: int,
+        resolution: int,
+        augmenter: Optional[Augmenter],
+    ):
         self.models = models
         self.n_views = views
         self.train = train
@@ -235,8 +275,10 @@ class R2N2Dataset(Dataset):
     def _voxels(self, model: Model) -> np.ndarray:
         grid = read_binvox(model.binvox).voxels
         if grid.shape[0] != self.resolution:
-            raise DataError(f"{model.binvox} is {grid.shape[0]}^3; the pipeline's data.resolution is {self.resolution} "
-                            "(ShapeNetVox32 is 32^3)")
+            raise DataError(
+                f"{model.binvox} is {grid.shape[0]}^3; the pipeline's data.resolution is {self.resolution} "
+                "(ShapeNetVox32 is 32^3)"
+            )
         return to_conventions(grid)
 
     def __getitem__(self, index: int) -> dict:
@@ -263,8 +305,12 @@ class R2N2Dataset(Dataset):
             "points": torch.zeros((0, 3)),
             "kind": model.taxonomy_name,
             "views": self.views,
-            "meta": {"taxonomy_id": model.taxonomy_id, "taxonomy_name": model.taxonomy_name,
-                     "model_id": model.model_id, "renderings": chosen},
+            "meta": {
+                "taxonomy_id": model.taxonomy_id,
+                "taxonomy_name": model.taxonomy_name,
+                "model_id": model.model_id,
+                "renderings": chosen,
+            },
             "cameras": torch.from_numpy(model.cameras[chosen]),
             "renderings": torch.tensor(chosen, dtype=torch.long),
         }
@@ -311,15 +357,24 @@ class R2N2Source(DatasetSource):
         if split not in SPLITS:
             raise DataError(f"r2n2_shapenet has the splits {', '.join(SPLITS)} (got {split!r})")
         renderings, voxels, taxonomy_file = self.paths(root)
-        models = index_split(read_taxonomy(taxonomy_file), split, renderings, voxels, self.params.views,
-                             self.params.skip_missing)
+        models = index_split(
+            read_taxonomy(taxonomy_file), split, renderings, voxels, self.params.views, self.params.skip_missing
+        )
         spec = self.data.augment
         if augment and spec.symmetries.p > 0:
-            raise DataError("data.augment.symmetries turns samples seen by the geometry table's orthographic views; "
-                            "r2n2_shapenet's views are perspective cameras with no such turns: set it to 0")
-        return R2N2Dataset(models, self.params.views, train=split == "train", params=self.params,
-                           image_size=self.data.image_size, resolution=self.data.resolution,
-                           augmenter=Augmenter(spec) if augment and spec.enabled else None)
+            raise DataError(
+                "data.augment.symmetries turns samples seen by the geometry table's orthographic views; "
+                "r2n2_shapenet's views are perspective cameras with no such turns: set it to 0"
+            )
+        return R2N2Dataset(
+            models,
+            self.params.views,
+            train=split == "train",
+            params=self.params,
+            image_size=self.data.image_size,
+            resolution=self.data.resolution,
+            augmenter=Augmenter(spec) if augment and spec.enabled else None,
+        )
 
 
 def loading_rate(dataset: Dataset, samples: int = 64) -> float:

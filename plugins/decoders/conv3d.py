@@ -10,8 +10,16 @@ import torch
 from pydantic import Field
 from torch import nn
 
-from recon.core import (BuildContext, Conv3d, Decoder, Params, PipelineError, UpsamplingSequential, hookimpl,
-                        unfold_children)
+from recon.core import (
+    BuildContext,
+    Conv3d,
+    Decoder,
+    Params,
+    PipelineError,
+    UpsamplingSequential,
+    hookimpl,
+    unfold_children,
+)
 
 
 class Conv3dParams(Params):
@@ -22,8 +30,10 @@ class Conv3dParams(Params):
     dropout: float = Field(0.3, ge=0, lt=1, description="after each linear layer and each Conv3d block")
     batch_norm: bool = True
     upsample: Literal["nearest", "trilinear", "shuffle"] = Field(
-        "nearest", description="how each doubling upsamples; shuffle: nearest, but the last doubling is the last "
-                               "convolution's 8 channels read as each voxel's children, so nothing runs at the output side")
+        "nearest",
+        description="how each doubling upsamples; shuffle: nearest, but the last doubling is the last "
+        "convolution's 8 channels read as each voxel's children, so nothing runs at the output side",
+    )
 
 
 class Conv3dDecoder(Decoder):
@@ -48,8 +58,12 @@ class Conv3dDecoder(Decoder):
         ch = params.channels
         self.base, self.c0 = params.base, ch[0]
         self.fc = nn.Sequential(
-            nn.Linear(ctx.input.channels, params.hidden), nn.ReLU(inplace=True), nn.Dropout(params.dropout),
-            nn.Linear(params.hidden, ch[0] * params.base**3), nn.ReLU(inplace=True), nn.Dropout(params.dropout),
+            nn.Linear(ctx.input.channels, params.hidden),
+            nn.ReLU(inplace=True),
+            nn.Dropout(params.dropout),
+            nn.Linear(params.hidden, ch[0] * params.base**3),
+            nn.ReLU(inplace=True),
+            nn.Dropout(params.dropout),
         )
         blocks: list[nn.Module] = []
         # The upsamplings go to the last blocks, so the coarse volume keeps its channels longest;

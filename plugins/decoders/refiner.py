@@ -87,7 +87,9 @@ class RefinerDecoder(Decoder):
         flat = widths[-1] * _BOTTLENECK**3
         self.fc = nn.Sequential(nn.Linear(flat, params.hidden), nn.ReLU(), nn.Linear(params.hidden, flat), nn.ReLU())
         self.up = nn.ModuleList(
-            nn.Sequential(nn.ConvTranspose3d(cin, cout, 4, stride=2, padding=1, bias=False), nn.BatchNorm3d(cout), nn.ReLU())
+            nn.Sequential(
+                nn.ConvTranspose3d(cin, cout, 4, stride=2, padding=1, bias=False), nn.BatchNorm3d(cout), nn.ReLU()
+            )
             for cin, cout in zip(widths[:0:-1], widths[-2::-1])
         )
         self.out = nn.Sequential(nn.ConvTranspose3d(widths[0], 1, 4, stride=2, padding=1, bias=False), nn.Sigmoid())

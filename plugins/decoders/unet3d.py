@@ -22,8 +22,6 @@ class UNet3dParams(Params):
                                 description="channels per level; level l works at side D / 2^l")
     upsample: Literal["shuffle", "trilinear"] = Field("shuffle", description="how the lifted side D reaches R")
     head_channels: int = Field(8, ge=1, description="channels of each trilinear doubling")
-    head_kernel: Literal[1, 3] = Field(1, description="shuffle: the side of the kernel that reads each voxel's children "
-                                       "(3: from its neighbours' features too)")
     depth: int = Field(1, ge=1, le=4, description="3x3x3 convolutions per level, on the way down and up")
     batch_norm: bool = True
 
@@ -31,7 +29,9 @@ class UNet3dParams(Params):
 def _block(cin: int, cout: int, batch_norm: bool, stride: int = 1, depth: int = 1) -> nn.Sequential:
     layers: list[nn.Module] = []
     for i in range(depth):
-        layers.append(Conv3d(cin if i == 0 else cout, cout, 3, stride=stride if i == 0 else 1, padding=1, bias=not batch_norm))
+        layers.append(
+            Conv3d(cin if i == 0 else cout, cout, 3, stride=stride if i == 0 else 1, padding=1, bias=not batch_norm)
+        )
         layers += [nn.BatchNorm3d(cout)] if batch_norm else []
         layers.append(nn.ReLU(inplace=True))
     return nn.Sequential(*layers)
@@ -42,7 +42,9 @@ class UNet3dDecoder(Decoder):
     summary = "small 3D U-Net with skips on a lifted volume; shuffle or trilinear upsampling to R"
     Params = UNet3dParams
     takes = frozenset({"volume"})
-    retired = {"head_input": False}  # it served the lift fuser's retired interval_resolution
+    # head_input served the lift fuser's retired interval_resolution; a 3x3x3 shuffle head
+    # (head_kernel 3) was tried and not kept (docs/experiments.md).
+    retired = {"head_input": False, "head_kernel": 1}
 
     def __init__(self, params: UNet3dParams, ctx: BuildContext):
         super().__init__()
@@ -52,28 +54,32 @@ class UNet3dDecoder(Decoder):
         factor = self.resolution // d
         if factor * d != self.resolution or factor & (factor - 1):
             raise PipelineError(
-                f"decoder 'unet3d': the lifted side {d} must be the resolution {self.resolution} divided by a power of two"
+                f"decoder 'unet3d': the lifted side {d} must be the resolution {self.resolution} "
+                "divided by a power of two"
             )
         if d % 2 ** (len(ch) - 1):
-            raise PipelineError(f"decoder 'unet3d': {len(ch)} levels need a lifted side divisible by {2 ** (len(ch) - 1)}, got {d}")
-        if params.upsample != "shuffle" and params.head_kernel != 1:
-            raise PipelineError("decoder 'unet3d': head_kernel sets the shuffle head's kernel; "
-                                f"with upsample {params.upsample!r} it would do nothing")
+            raise PipelineError(
+                f"decoder 'unet3d': {len(ch)} levels need a lifted side divisible by {2 ** (len(ch) - 1)}, got {d}"
+            )
         self.factor, self.upsample = factor, params.upsample
         self.down = nn.ModuleList(
             [_block(ctx.input.channels, ch[0], bn, depth=depth)]
             + [_block(cin, cout, bn, stride=2, depth=depth) for cin, cout in zip(ch[:-1], ch[1:])]
         )
-        self.up = nn.ModuleList(_block(ch[level + 1] + ch[level], ch[level], bn, depth=depth)
-                                for level in reversed(range(len(ch) - 1)))
+        self.up = nn.ModuleList(
+            _block(ch[level + 1] + ch[level], ch[level], bn, depth=depth) for level in reversed(range(len(ch) - 1))
+        )
         if params.upsample == "shuffle":
-            k = params.head_kernel
-            self.head = Conv3d(ch[0], factor**3, k, padding=k // 2)
+            self.head = Conv3d(ch[0], factor**3, 1)
         else:
             doublings = factor.bit_length() - 1
             widths = [ch[0]] + [params.head_channels] * doublings
             self.head = nn.Sequential(
-                *(m for cin, cout in zip(widths[:-1], widths[1:]) for m in (nn.Upsample(scale_factor=2, mode="trilinear"), _block(cin, cout, bn))),
+                *(
+                    m
+                    for cin, cout in zip(widths[:-1], widths[1:])
+                    for m in (nn.Upsample(scale_factor=2, mode="trilinear"), _block(cin, cout, bn))
+                ),
                 Conv3d(widths[-1], 1, 3, padding=1),
             )
 

@@ -18,8 +18,16 @@ import torchvision
 from pydantic import Field
 from torch import nn
 
-from recon.core import (BuildContext, CheckpointError, Encoder, FeatureSpec, Params, hookimpl, load_into,
-                        torchvision_weights)
+from recon.core import (
+    BuildContext,
+    CheckpointError,
+    Encoder,
+    FeatureSpec,
+    Params,
+    hookimpl,
+    load_into,
+    torchvision_weights,
+)
 
 _VGG_LAYERS = 27  # vgg16_bn.features[:27]: through conv4_1's ReLU, 512 channels at 1/8 of the input
 _PAPER_SIZE = 224  # the head's unpadded convolutions and pools are sized for this input
@@ -42,7 +50,9 @@ _VARIANTS = {
 class Pix2VoxParams(Params):
     variant: Literal["A", "F"] = Field("A", description="Pix2Vox-A (accurate) or Pix2Vox-F (fast) widths")
     resolution: Optional[Literal[16, 32, 64, 128]] = Field(None, description="per-view grid; default: data.resolution")
-    weights: str = Field("IMAGENET1K_V1", description="none, IMAGENET1K_V1 (from the torch cache) or a vgg16_bn state-dict path")
+    weights: str = Field(
+        "IMAGENET1K_V1", description="none, IMAGENET1K_V1 (from the torch cache) or a vgg16_bn state-dict path"
+    )
     # A plain default, not "when pretrained": a checkpoint is rebuilt with weights=none, and must
     # come back with the same parameters trainable.
     freeze: bool = Field(True, description="keep the VGG16-bn layers fixed (the paper); false to train them from none")
@@ -144,7 +154,8 @@ def _load_weights(vgg: nn.Sequential, weights: str) -> None:
         return
     state, path = found
     kept = {
-        key.removeprefix("features."): value for key, value in state.items()
+        key.removeprefix("features."): value
+        for key, value in state.items()
         if key.startswith("features.") and int(key.split(".")[1]) < _VGG_LAYERS
     }
     if not kept:

@@ -7,8 +7,16 @@ from typing import Literal
 import torch
 from pydantic import Field
 
-from recon.core import (BuildContext, Encoder, FeatureSpec, Params, PluginError, hookimpl, load_into,
-                        load_state_dict_file)
+from recon.core import (
+    BuildContext,
+    Encoder,
+    FeatureSpec,
+    Params,
+    PluginError,
+    hookimpl,
+    load_into,
+    load_state_dict_file,
+)
 
 
 class TimmParams(Params):

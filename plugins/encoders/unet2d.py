@@ -6,15 +6,18 @@ bring the fine levels' detail back up to the output stride.
 
 from __future__ import annotations
 
-from typing import Optional
-
 import torch
 import torch.nn.functional as F
 from pydantic import Field, model_validator
 from torch import nn
 
-from recon.core import (BuildContext, Encoder, FeatureSpec, Params, PipelineError, ShapeError, grid_to_camera,
-                        hookimpl, lift, no_camera_message, without_camera)
+from recon.core import (
+    BuildContext,
+    Encoder,
+    FeatureSpec,
+    Params,
+    hookimpl,
+)
 
 
 class UNet2dParams(Params):
@@ -27,23 +30,22 @@ class UNet2dParams(Params):
                         "after the learned ones (what a photo-consistency statistic compares)")
     context: bool = Field(False, description="the deepest level of each view also reads the mean over the views of "
                           "their pooled deepest features (1x1, residual): each view's maps then know the others")
-    exchange: bool = Field(False, description="the deepest level of each view also reads what the views see along "
-                           "its rays: the views' deepest maps projected (1x1), lifted into a grid of the map's side "
-                           "along their cameras and summed, and per ray of the view the maximum and mean of that "
-                           "grid's ReLU (1x1, residual); needs the views' cameras")
-
     @model_validator(mode="after")
     def _stride(self) -> "UNet2dParams":
         deepest = 2 ** (len(self.channels) - 1)
         if self.stride & (self.stride - 1) or self.stride > deepest:
-            raise ValueError(f"stride must be a power of two up to {deepest} for {len(self.channels)} levels, got {self.stride}")
+            raise ValueError(
+                f"stride must be a power of two up to {deepest} for {len(self.channels)} levels, got {self.stride}"
+            )
         return self
 
 
 def _block(cin: int, cout: int, batch_norm: bool, stride: int = 1) -> nn.Sequential:
     layers: list[nn.Module] = []
     for i in range(2):
-        layers.append(nn.Conv2d(cin if i == 0 else cout, cout, 3, stride=stride if i == 0 else 1, padding=1, bias=not batch_norm))
+        layers.append(
+            nn.Conv2d(cin if i == 0 else cout, cout, 3, stride=stride if i == 0 else 1, padding=1, bias=not batch_norm)
+        )
         layers += [nn.BatchNorm2d(cout)] if batch_norm else []
         layers.append(nn.ReLU(inplace=True))
     return nn.Sequential(*layers)
@@ -53,6 +55,9 @@ class UNet2dEncoder(Encoder):
     name = "unet2d"
     summary = "small 2D U-Net with skips; a C-channel map per view at stride 1-2^(levels-1)"
     Params = UNet2dParams
+    # Each view reading what the views see along its rays, lifted through their cameras, was tried
+    # and not kept (docs/experiments.md).
+    retired = {"exchange": False}
 
     def __init__(self, params: UNet2dParams, ctx: BuildContext):
         super().__init__()
@@ -71,24 +76,13 @@ class UNet2dEncoder(Encoder):
         # A view's depths are what it cannot see: how deep a flat face runs, the pose of the whole
         # object, which the other views show. Their mean is symmetric in the views and takes any number.
         self.context = nn.Conv2d(2 * ch[-1], ch[-1], 1) if params.context else None
-        # The global mean cannot say where: a front ray meets the left view's rays of its row and the
-        # top view's of its column, and what they see there together is a voxel's, not an image's.
-        self.exchange = None
-        if params.exchange:
-            unknown = without_camera(ctx.views)
-            if unknown:
-                raise PipelineError(f"encoder 'unet2d' at model.encoder.params.exchange: {no_camera_message(unknown)}")
-            width = ch[-1] // 2
-            self.exchange = nn.ModuleDict({"project": nn.Conv2d(ch[-1], width, 1),
-                                           "merge": nn.Conv2d(ch[-1] + 2 * width, ch[-1], 1)})
-            self.uses_views = True
         size = ctx.image_size
         for _ in range(self.out_level):
             size = -(-size // 2)  # a 3x3 convolution of stride 2 and padding 1
         self.image = params.image
         self.out_spec = FeatureSpec("spatial", params.out_channels + 3 * self.image, (size, size))
 
-    def forward(self, images: torch.Tensor, views: Optional[tuple[str, ...]] = None) -> torch.Tensor:
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
         b, v = images.shape[:2]
         x = images.flatten(0, 1)
         skips = []
@@ -99,8 +93,6 @@ class UNet2dEncoder(Encoder):
             shared = x.mean(dim=(2, 3)).unflatten(0, (b, v)).mean(dim=1, keepdim=True)  # [B, 1, C]
             shared = shared.expand(b, v, -1).flatten(0, 1)[:, :, None, None].expand_as(x)
             x = F.relu(x + self.context(torch.cat([x, shared], dim=1)))
-        if self.exchange is not None:
-            x = F.relu(x + self.exchange["merge"](torch.cat([x, self.along_rays(x.unflatten(0, (b, v)), views)], dim=1)))
         for block, skip in zip(self.up, reversed(skips[self.out_level : -1])):
             x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
             x = block(torch.cat([x, skip], dim=1))
@@ -108,22 +100,6 @@ class UNet2dEncoder(Encoder):
         if self.image:
             out = torch.cat([out, F.adaptive_avg_pool2d(images.flatten(0, 1), out.shape[-2:]).to(out.dtype)], dim=1)
         return out.unflatten(0, (b, v))
-
-    def along_rays(self, deepest: torch.Tensor, views: Optional[tuple[str, ...]]) -> torch.Tensor:
-        """Deepest maps ``[B, V, C, h, h]`` to what the views see along each view's rays,
-        ``[B*V, 2C', h, h]``: the views' projected maps lifted into an ``h^3`` grid and summed, so
-        each voxel sums what every view sees through it, then per ray its ReLU's maximum and mean."""
-        if views is None or len(views) != deepest.shape[1]:
-            raise ShapeError(f"encoder 'unet2d': exchange reads the views' cameras; give the names of the "
-                             f"{deepest.shape[1]} views")
-        side = deepest.shape[-1]
-        if deepest.shape[-2] != side:
-            raise ShapeError(f"encoder 'unet2d': exchange lifts square maps, got {list(deepest.shape[-2:])}")
-        maps = self.exchange["project"](deepest.flatten(0, 1)).unflatten(0, deepest.shape[:2])
-        grid = F.relu(sum(lift(maps[:, i], name, side) for i, name in enumerate(views)))  # [B, C', h, h, h]
-        rays = [grid_to_camera(grid, name) for name in views]  # [B, C', row, col, depth]
-        pooled = [torch.cat([r.amax(dim=-1), r.mean(dim=-1)], dim=1) for r in rays]
-        return torch.stack(pooled, dim=1).flatten(0, 1)
 
 
 @hookimpl

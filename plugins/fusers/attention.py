@@ -6,7 +6,7 @@ import torch
 from pydantic import Field
 from torch import nn
 
-from recon.core import BuildContext, FeatureSpec, FusionOutput, Fuser, Params, hookimpl
+from recon.core import BuildContext, FeatureSpec, Fuser, FusionOutput, Params, hookimpl
 
 
 class AttentionParams(Params):

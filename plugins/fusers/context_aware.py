@@ -17,7 +17,7 @@ import torch
 from pydantic import Field
 from torch import nn
 
-from recon.core import BuildContext, Conv3d, FeatureSpec, FusionOutput, Fuser, Params, hookimpl
+from recon.core import BuildContext, Conv3d, FeatureSpec, Fuser, FusionOutput, Params, hookimpl
 
 
 class ContextAwareParams(Params):

@@ -23,15 +23,31 @@ from typing import Any, Literal, Optional
 
 import torch
 import torch.nn.functional as F
-from pydantic import Field
+from pydantic import Field, model_validator
 from torch import nn
 
-from recon.core import (BuildContext, Conv3d, FeatureSpec, Fuser, FusionOutput, Params, PipelineError, ShapeError,
-                        as_seen_from, fold_children, hookimpl, hull_intervals, interval_volume, lift,
-                        no_camera_message, opposite_view, ray_intervals, resample_maps, without_camera)
+from recon.core import (
+    BuildContext,
+    Conv3d,
+    FeatureSpec,
+    Fuser,
+    FusionOutput,
+    Params,
+    PipelineError,
+    ShapeError,
+    as_seen_from,
+    hookimpl,
+    hull_intervals,
+    interval_volume,
+    lift,
+    no_camera_message,
+    opposite_view,
+    ray_intervals,
+    resample_maps,
+    without_camera,
+)
 
-Statistic = Literal["mean", "max", "min", "attention", "pairs", "views"]
-_PER_VIEW = ("pairs", "views")  # statistics with channels of their own for each view (pair)
+Statistic = Literal["mean", "max", "min", "attention", "pairs"]
 # The fraction of the hull's span that an entry or exit map of zeros carves from its end of a ray,
 # so that a fresh encoder starts near the hull rather than carving it away. The fraction is the map
 # plus this, unbounded: a sigmoid of it saturated at the hull's ends, where most rays of a round
@@ -47,34 +63,48 @@ class LiftParams(Params):
     fusion: list[Statistic] = Field(
         default_factory=lambda: ["mean", "max"], min_length=1,
         description="per-voxel statistics over views, concatenated; attention: learned per-voxel softmax over views; "
-                    "pairs: each pair of views' mean squared feature difference (V(V-1)/2 channels); "
-                    "views: each view's lifted features as channels of its own (V(C+1) with intervals)",
+                    "pairs: each pair of views' mean squared feature difference (V(V-1)/2 channels)",
     )
     channels: Optional[int] = Field(None, ge=1, description="1x1x1 projection of the statistics to C'; none: keep them")
     sampling: Literal["bilinear", "nearest"] = "bilinear"
-    pair_channels: Optional[int] = Field(None, ge=1, description="pairs compare only the maps' last N channels "
-                                         "(3: the RGB that unet2d's image option appends); none: all past the intervals'")
-    pair_source: Literal["features", "images"] = Field("features", description="what pairs compare: the encoder's maps, "
-                                                       "or the views' images themselves (their RGB at full resolution)")
-    pair_resolution: Optional[int] = Field(None, ge=2, description="side at which pairs compare, a multiple f of "
-                                           "resolution: each lifted voxel's f^3 children give f^3 channels a pair; "
-                                           "default: resolution")
-    intervals: bool = Field(False, description="read channels 0-2 as each ray's hit, entry and exit depth; "
-                            "lift the soft interval as one more channel, supervised by the target's")
-    exits: Literal["predicted", "opposite"] = Field("predicted", description="intervals: where each ray leaves the "
-                                                    "object; opposite: read off the opposite view's entries where "
-                                                    "that view is given, predicted elsewhere")
+    pair_channels: Optional[int] = Field(
+        None,
+        ge=1,
+        description="pairs compare only the maps' last N channels "
+        "(3: the RGB that unet2d's image option appends); none: all past the intervals'",
+    )
+    intervals: bool = Field(
+        False,
+        description="read channels 0-2 as each ray's hit, entry and exit depth; "
+        "lift the soft interval as one more channel, supervised by the target's",
+    )
+    exits: Literal["predicted", "opposite"] = Field(
+        "predicted",
+        description="intervals: where each ray leaves the "
+        "object; opposite: read off the opposite view's entries where "
+        "that view is given, predicted elsewhere",
+    )
     interval_weight: float = Field(1.0, ge=0, description="weight of the intervals' loss terms in training")
     sharpness: float = Field(4.0, gt=0, description="slope of the soft interval's edges, per voxel")
+
+    @model_validator(mode="after")
+    def _settings_that_need_another(self) -> "LiftParams":
+        if self.exits != "predicted" and not self.intervals:
+            raise ValueError("exits sets where the intervals' rays leave the object, and intervals is false")
+        if self.pair_channels is not None and "pairs" not in self.fusion:
+            raise ValueError("pair_channels sets how pairs compare, and fusion has no 'pairs'")
+        return self
 
 
 class LiftFuser(Fuser):
     name = "lift"
-    summary = "extrudes each view's map along its camera axis, fuses per voxel over any views (optionally carving each ray's interval)"
+    summary = ("extrudes each view's map along its camera axis, fuses per voxel over any views "
+               "(optionally carving each ray's interval)")
     Params = LiftParams
     takes = frozenset({"spatial"})
-    # Carving finer than the lifted grid bought nothing (README, issue 9's table).
-    retired = {"interval_resolution": None}
+    # Tried and not kept (docs/experiments.md): carving finer than the lifted grid; pairs of the
+    # views' own images at a finer side; each view's lifted features as channels of its own.
+    retired = {"interval_resolution": None, "pair_source": "features", "pair_resolution": None}
 
     def __init__(self, params: LiftParams, ctx: BuildContext):
         super().__init__()
@@ -85,15 +115,15 @@ class LiftFuser(Fuser):
         self.views = tuple(ctx.views)
         self.fusion = tuple(params.fusion)
         self.reduced = tuple(s for s in self.fusion if s in _REDUCED)  # fused by _ViewStatistics
-        # Each view (pair of views) has its own channels, so these serve the pipeline's views only.
-        self.per_view = [s for s in self.fusion if s in _PER_VIEW]
-        self.any_views = not self.per_view
+        # Each pair of views has its own channels, so pairs serve the pipeline's views only.
+        self.any_views = "pairs" not in self.fusion
         self.sampling = params.sampling
-        self.intervals, self.interval_weight, self.sharpness = params.intervals, params.interval_weight, params.sharpness
+        self.intervals, self.interval_weight, self.sharpness = (
+            params.intervals,
+            params.interval_weight,
+            params.sharpness,
+        )
         self.exits = params.exits
-        if self.exits != "predicted" and not self.intervals:
-            raise PipelineError("fuser 'lift' at model.fuser.params.exits: it sets where the intervals' rays leave "
-                                "the object, and intervals is false")
         c = ctx.input.channels
         if self.intervals and c < 3:
             raise PipelineError(
@@ -102,37 +132,28 @@ class LiftFuser(Fuser):
             )
         pairs = len(ctx.views) * (len(ctx.views) - 1) // 2
         if "pairs" in self.fusion and not pairs:
-            raise PipelineError(f"fuser 'lift' at model.fuser.params.fusion: 'pairs' compares views two by two, "
-                                f"but the pipeline has one view ({ctx.views[0]})")
+            raise PipelineError(
+                f"fuser 'lift' at model.fuser.params.fusion: 'pairs' compares views two by two, "
+                f"but the pipeline has one view ({ctx.views[0]})"
+            )
         if "pairs" in self.fusion and self.intervals and c == 3:
-            raise PipelineError("fuser 'lift' at model.fuser.params.fusion: 'pairs' compares the features past the "
-                                f"intervals' 3 channels, and {ctx.input.describe()} has no more; give the encoder "
-                                "out_channels > 3")
-        given = [k for k in ("pair_channels", "pair_source", "pair_resolution")
-                 if getattr(params, k) != LiftParams.model_fields[k].default]
-        if given and "pairs" not in self.fusion:
-            raise PipelineError(f"fuser 'lift' at model.fuser.params.{given[0]}: it sets how pairs compare, "
-                                "and fusion has no 'pairs'")
-        if params.pair_channels and params.pair_source == "images":
-            raise PipelineError("fuser 'lift' at model.fuser.params.pair_channels: it picks the maps' channels that "
-                                "pairs compare, and pair_source 'images' compares the images' RGB; leave it unset")
+            raise PipelineError(
+                "fuser 'lift' at model.fuser.params.fusion: 'pairs' compares the features past the "
+                f"intervals' 3 channels, and {ctx.input.describe()} has no more; give the encoder "
+                "out_channels > 3"
+            )
         if params.pair_channels and params.pair_channels > c - 3 * self.intervals:
-            raise PipelineError(f"fuser 'lift' at model.fuser.params.pair_channels: {params.pair_channels} channels asked, "
-                                f"but {ctx.input.describe()} has {c - 3 * self.intervals} past the intervals'")
+            raise PipelineError(
+                f"fuser 'lift' at model.fuser.params.pair_channels: {params.pair_channels} channels asked, "
+                f"but {ctx.input.describe()} has {c - 3 * self.intervals} past the intervals'"
+            )
         self.compared = slice(c - params.pair_channels if params.pair_channels else 3 * self.intervals, c)
         r = self.resolution
-        self.pair_resolution = params.pair_resolution or r
-        self.pair_factor = self.pair_resolution // r
-        if self.pair_factor * r != self.pair_resolution:
-            raise PipelineError(f"fuser 'lift' at model.fuser.params.pair_resolution: {self.pair_resolution} is not a "
-                                f"multiple of the lifted side {r}; each lifted voxel takes its children's pairs")
-        self.uses_images = "pairs" in self.fusion and params.pair_source == "images"
         # A voxel's attention score is a linear function of its lifted features, so it is the
         # lifted score of the map: scored in 2D, at h*w rather than R^3 points per view.
         self.score = nn.Conv2d(c, 1, 1) if "attention" in self.fusion else None
         # Each statistic's channels in the fused volume, in the order of `fusion`.
-        per_statistic = {"pairs": pairs * self.pair_factor**3, "views": len(ctx.views) * (c + self.intervals)}
-        widths = [per_statistic.get(s, c + self.intervals) for s in self.fusion]
+        widths = [pairs if s == "pairs" else c + self.intervals for s in self.fusion]
         starts = [sum(widths[:i]) for i in range(len(widths))]
         self.columns = {s: range(a, a + w) for s, a, w in zip(self.fusion, starts, widths)}
         stacked = sum(widths)
@@ -151,12 +172,12 @@ class LiftFuser(Fuser):
         """Per-view maps ``[B, V, C, h, w]`` to per-view volumes ``[B, V, C, R', R', R']``."""
         return torch.stack(self.lifted(features, views), dim=1)
 
-    def forward(self, features: torch.Tensor, views: tuple[str, ...], images: Optional[torch.Tensor] = None) -> FusionOutput:
-        if self.uses_images and images is None:
-            raise ShapeError("fuser 'lift': pair_source 'images' compares the views' images, but none were given")
+    def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:
         if not self.any_views and tuple(views) != self.views:
-            raise ShapeError(f"fuser 'lift': fusion {' and '.join(map(repr, self.per_view))} has channels for each of the "
-                             f"pipeline's views, so it needs those views in that order ({', '.join(self.views)}), got {', '.join(views)}")
+            raise ShapeError(
+                "fuser 'lift': fusion 'pairs' has channels for each pair of the pipeline's views, so it "
+                f"needs those views in that order ({', '.join(self.views)}), got {', '.join(views)}"
+            )
         volumes = self.lifted(features, views)
         groups, aux = [volumes], None
         if self.intervals:
@@ -165,32 +186,41 @@ class LiftFuser(Fuser):
             aux["views"] = views
             # Fused beside the features rather than concatenated to them: no second copy of the
             # per-view volumes, and the same channels (each statistic's features, then its carving).
-            groups.append([interval_volume(hit[:, i], aux["near"][:, i], aux["far"][:, i], name, self.sharpness)[:, None]
-                           for i, name in enumerate(views)])
+            groups.append(
+                [
+                    interval_volume(hit[:, i], aux["near"][:, i], aux["far"][:, i], name, self.sharpness)[:, None]
+                    for i, name in enumerate(views)
+                ]
+            )
         parts, weights = [], None  # (statistics, their volume [B, k, R', R', R'])
         if self.reduced:
-            parts.append((self.reduced, _ViewStatistics.apply(self.reduced, len(groups), *(v for group in groups for v in group))))
+            parts.append(
+                (
+                    self.reduced,
+                    _ViewStatistics.apply(self.reduced, len(groups), *(v for group in groups for v in group)),
+                )
+            )
         if "attention" in self.fusion:
             scores = self.lift(self.score(features.flatten(0, 1)).unflatten(0, features.shape[:2]), views)
             weights = scores.softmax(dim=1)  # [B, V, 1, R', R', R']
-            parts.append((("attention",), torch.cat([sum(w * v for w, v in zip(weights.unbind(1), group)) for group in groups], dim=1)))
+            parts.append(
+                (
+                    ("attention",),
+                    torch.cat([sum(w * v for w, v in zip(weights.unbind(1), group)) for group in groups], dim=1),
+                )
+            )
         if "pairs" in self.fusion:
-            parts.append((("pairs",), self.pairs(images if self.uses_images else features, views)))
-        if "views" in self.fusion:
-            # View by view: its features, then its carving. Which view saw what is what the
-            # statistics over views, symmetric in them, cannot tell the 3D network.
-            parts.append((("views",), torch.cat([v for per_view in zip(*groups) for v in per_view], dim=1)))
+            parts.append((("pairs",), self.pairs(features, views)))
         fused = self.projected(parts) if self.project is not None else self.concatenated(parts)
         return FusionOutput(fused, weights.squeeze(2) if weights is not None else None, aux)
 
-    def pairs(self, source: torch.Tensor, views: tuple[str, ...]) -> torch.Tensor:
-        """Each pair of views' colour (feature) difference at the pair side, each lifted voxel's
-        children as channels: ``[B, V(V-1)/2 * f^3, R', R', R']``."""
+    def pairs(self, features: torch.Tensor, views: tuple[str, ...]) -> torch.Tensor:
+        """Each pair of views' colour (feature) difference per lifted voxel: ``[B, V(V-1)/2, R', R', R']``."""
         # The features only: the ray channels of two views describe different rays.
-        maps = source if self.uses_images else source[:, :, self.compared]
-        volumes = [lift(maps[:, i], name, self.pair_resolution, self.sampling) for i, name in enumerate(views)]
-        distances = _pairwise_distances(volumes)
-        return fold_children(distances, self.pair_factor) if self.pair_factor > 1 else distances
+        maps = features[:, :, self.compared]
+        return _pairwise_distances(
+            [lift(maps[:, i], name, self.resolution, self.sampling) for i, name in enumerate(views)]
+        )
 
     def projected(self, parts: list[tuple[tuple[str, ...], torch.Tensor]]) -> torch.Tensor:
         """The 1x1x1 projection of the statistics, as a sum of matrix products of each part with
@@ -212,7 +242,11 @@ class LiftFuser(Fuser):
         by_statistic = {}
         for statistics, volume in parts:
             by_statistic.update(zip(statistics, volume.split([len(self.columns[s]) for s in statistics], dim=1)))
-        return torch.cat([by_statistic[s] for s in self.fusion], dim=1) if len(by_statistic) > 1 else by_statistic[self.fusion[0]]
+        return (
+            torch.cat([by_statistic[s] for s in self.fusion], dim=1)
+            if len(by_statistic) > 1
+            else by_statistic[self.fusion[0]]
+        )
 
     def ray_maps(self, features: torch.Tensor, views: tuple[str, ...]) -> dict[str, torch.Tensor]:
         """Channels 0-2 at the grid's pixels ``[B, V, R', R']``: hit logits, entry and exit depths,
@@ -228,8 +262,13 @@ class LiftFuser(Fuser):
         if self.exits == "opposite":
             # The opposite view's ray depths run the other way: its entry at depth d is an exit at 1 - d.
             opposites = [opposite_view(name, views) for name in views]
-            far = torch.stack([far[:, i] if o is None else 1 - as_seen_from(near[:, views.index(o)], o, name)
-                               for i, (name, o) in enumerate(zip(views, opposites))], dim=1)
+            far = torch.stack(
+                [
+                    far[:, i] if o is None else 1 - as_seen_from(near[:, views.index(o)], o, name)
+                    for i, (name, o) in enumerate(zip(views, opposites))
+                ],
+                dim=1,
+            )
         return {"hit": head[:, :, 0], "near": near, "far": far}
 
     def auxiliary_losses(self, aux: dict[str, Any], target: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -254,7 +293,7 @@ def _pairwise_distances(views: list[torch.Tensor]) -> torch.Tensor:
     difference of features. A diffusely lit, textured surface looks alike in the views that see
     it, so a voxel where two views' features agree is likely on the surface both see: the cue of
     photo-consistency (voxel colouring), which the per-view statistics above cannot express."""
-    return torch.stack([(a - b).pow(2).mean(dim=1) for i, a in enumerate(views) for b in views[i + 1:]], dim=1)
+    return torch.stack([(a - b).pow(2).mean(dim=1) for i, a in enumerate(views) for b in views[i + 1 :]], dim=1)
 
 
 class _ViewStatistics(torch.autograd.Function):
@@ -317,7 +356,7 @@ class _ViewStatistics(torch.autograd.Function):
 
 def _split_groups(volumes: tuple[torch.Tensor, ...], n_groups: int) -> list[tuple[torch.Tensor, ...]]:
     v = len(volumes) // n_groups
-    return [volumes[g * v:(g + 1) * v] for g in range(n_groups)]
+    return [volumes[g * v : (g + 1) * v] for g in range(n_groups)]
 
 
 def _slots(statistic: torch.Tensor, widths: list[int]) -> list[torch.Tensor]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from recon.core import BuildContext, FeatureSpec, FusionOutput, Fuser, Params, hookimpl
+from recon.core import BuildContext, FeatureSpec, Fuser, FusionOutput, Params, hookimpl
 
 _FUSED = {"pooled": "vector", "volumetric": "volume"}
 

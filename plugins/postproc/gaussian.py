@@ -13,7 +13,9 @@ from recon.core import Params, PostProcessor, hookimpl
 
 class GaussianParams(Params):
     sigma: float = Field(1.0, gt=0, description="in voxels")
-    mode: Literal["constant", "nearest", "reflect"] = Field("constant", description="outside the grid: empty by default")
+    mode: Literal["constant", "nearest", "reflect"] = Field(
+        "constant", description="outside the grid: empty by default"
+    )
 
 
 class Gaussian(PostProcessor):
