@@ -1,10 +1,9 @@
 # EnhancedPix2Vox on real data: ShapeNet in the 3D-R2N2 layout with Pix2Vox's splits (13 categories,
 # 137 px RGBA renderings, 32^3 ShapeNetVox32 grids). recon never downloads it; the README says
 # where to get it and where to put it (datasets/ShapeNet by default, or --data DIR).
-# The views are R2N2's renderings, not the five orthographic ones: view_attention serves any
-# number of them. Evaluation reports IoU per category (per_kind) and the mean over samples, at
-# Pix2Vox's thresholds, comparable to the published tables at 5 views (3D-R2N2 0.634,
-# Pix2Vox-A 0.699, the best published about 0.77).
+# The views are R2N2's perspective renderings, not the five orthographic ones: view_attention
+# serves any number of them. Evaluation reports IoU per category (per_kind) and the mean over
+# samples, at Pix2Vox's thresholds, comparable to the published 5-view tables (README, Results).
 base: enhanced_pix2vox
 description: EnhancedPix2Vox on ShapeNet (3D-R2N2 renderings and voxels, Pix2Vox's splits), 32^3, any number of views.
 data:
@@ -30,6 +29,6 @@ model:
     params: {resolution: 32, hidden: 2048, base: 8, channels: [32, 16, 8, 4], batch_norm: true}
 eval:
   # Pix2Vox's thresholds. Pix2Vox reports the best of them on the test split; recon picks one on
-  # val (CONVENTIONS.md) and reports the test sweep beside it (`sweep.raw` is Pix2Vox's reading).
+  # val (docs/conventions.md) and reports the test sweep beside it (`sweep.raw` is Pix2Vox's reading).
   threshold: val
   sweep: [0.2, 0.3, 0.4, 0.5]

@@ -14,12 +14,10 @@ model:
     params: {resolution: 32, fusion: [min, max, mean], pair_channels: null, channels: null, sampling: nearest,
              intervals: false, exits: predicted}
   decoder:
-    # The 3D U-Net it was measured with: one convolution a level (recon_lift_cpu now has two).
+    # One convolution a level (recon_lift_cpu has two), as it was measured.
     params: {depth: 1}
-# Training is recon_lift_cpu's batch 4, for the 12 epochs and without the turned samples it was
-# measured with: test IoU 0.798 on
-# the 1000-sample posed split averaged over the views' 8 turns (recon_lift_cpu's eval.symmetries),
-# 0.792 from the model alone, 0.786 at batch 8.
+# Training is recon_lift_cpu's, for 12 epochs and without the turned samples, as it was measured
+# (docs/experiments.md, learned_hull_cpu).
 train:
   epochs: 12
 data:

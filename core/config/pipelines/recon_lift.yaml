@@ -1,4 +1,4 @@
-# The camera-aware lifting flagship (issue 9) at reference size: each view's U-Net map is sampled
+# The camera-aware lifting flagship at reference size: each view's U-Net map is sampled
 # into a 32^3 grid along its camera axis, fused per voxel (mean, max, learned attention), and a
 # 3D U-Net decodes it to 64^3. Data, loss and training follow the seed paper.
 base: enhanced_pix2vox

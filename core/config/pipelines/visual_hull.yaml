@@ -1,5 +1,5 @@
-# The non-learned baseline (issue 6): intersect the extrusions of the five silhouettes. The
-# masks are resampled to the grid and lifted there; the minimum over views carves the hull.
+# The non-learned baseline: intersect the extrusions of the five silhouettes. The masks are
+# resampled to the grid and lifted there; the minimum over views carves the hull.
 # No stage has parameters, so training is skipped; the loss only reports.
 base: enhanced_pix2vox
 description: Visual hull of the views' masks at the data resolution (no learning).
