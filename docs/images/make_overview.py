@@ -58,7 +58,8 @@ def main() -> None:
         fig.update_layout(width=740, height=420, showlegend=False, margin=dict(l=0, r=0, t=30, b=0))
         fig.update_annotations(font_size=16)
         axis = dict(title="", showticklabels=False)
-        fig.update_scenes(camera=dict(eye=dict(x=1.5, y=-1.5, z=1.1), projection=dict(type="orthographic")), xaxis=axis, yaxis=axis, zaxis=axis)
+        camera = dict(eye=dict(x=1.5, y=-1.5, z=1.1), projection=dict(type="orthographic"))
+        fig.update_scenes(camera=camera, xaxis=axis, yaxis=axis, zaxis=axis)
         style = "font-family:sans-serif;font-size:16px;padding:10px;background:white"
         page = [
             "<style>body{margin:0;overflow:hidden} .modebar{display:none !important}</style>",
