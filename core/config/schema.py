@@ -34,7 +34,8 @@ class TrainSpec(Strict):
                            "natively (AVX512-BF16 or AMX-BF16), float32 elsewhere, where emulated bfloat16 is slower")
     early_stopping_patience: int = Field(15, ge=0, description="epochs without a better val IoU; 0 = off")
     grad_clip: Optional[float] = Field(None, gt=0)
-    ema: Optional[float] = Field(None, gt=0, lt=1, description="decay of a moving average of the weights, updated "
+    ema: Optional[float] = Field(None, gt=0, lt=1, description="experimental (docs/experiments.md): decay of a "
+                                 "moving average of the weights, updated "
                                  "after every optimiser step; validation, best.pt and evaluation use the average")
     device: str = Field("auto", description="auto, cpu, cuda or cuda:N")
     seed: int = 0
