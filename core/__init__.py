@@ -18,6 +18,18 @@ from importlib import import_module
 from .config.data import DataSpec
 from .config.loader import dump_pipeline, load_pipeline, load_pipeline_dict
 from .config.schema import PipelineSpec
+from .contracts.cameras import (
+    CAMERA_DIM,
+    R2N2_DISTANCE,
+    R2N2_FOCAL,
+    Camera,
+    cameras_tensor,
+    look_at,
+    pinhole,
+    r2n2_camera,
+    r2n2_metadata_camera,
+    view_camera,
+)
 from .contracts.errors import CheckpointError, DataError, PipelineError, PluginError, ReconError, ShapeError
 from .contracts.features import FeatureSpec
 from .contracts.geometry import (
@@ -38,6 +50,18 @@ from .contracts.geometry import (
     without_camera,
 )
 from .contracts.images import IMAGENET_MEAN, IMAGENET_STD, denormalize, normalize
+from .contracts.lifting import (
+    hull_rays,
+    interval_through,
+    lift_through,
+    march,
+    pixel_rays,
+    rays_of_grid,
+    table_cameras,
+    table_view,
+    visual_hull_through,
+    voxel_projections,
+)
 from .contracts.nodes import StageSpec
 from .contracts.stages import (
     BuildContext,
@@ -93,6 +117,9 @@ __all__ = [
     "Conv3d", "UpsamplingSequential", "soft_overlap", "unfold_children", "upsampled", "load_into",
     "load_state_dict_file", "torchvision_weights",
     # views, cameras and grids
+    "CAMERA_DIM", "Camera", "R2N2_DISTANCE", "R2N2_FOCAL", "cameras_tensor", "look_at", "pinhole", "r2n2_camera",
+    "r2n2_metadata_camera", "view_camera", "hull_rays", "interval_through", "lift_through", "march", "pixel_rays",
+    "rays_of_grid", "table_cameras", "table_view", "visual_hull_through", "voxel_projections",
     "VIEW_NAMES", "as_seen_from", "check_views", "grid_to_camera", "hull_intervals", "interval_volume", "lift",
     "no_camera_message", "opposite_view", "ray_intervals", "resample_maps", "resize_mask", "visual_hull",
     "without_camera",

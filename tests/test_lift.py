@@ -378,7 +378,7 @@ def test_settings_that_need_another_are_refused_by_the_params():
         "and intervals is false",
     ):
         load_pipeline("recon_lift_cpu", ["model.fuser.params.intervals=false"])
-    with pytest.raises(PipelineError, match="pair_channels sets how pairs compare, and fusion has no 'pairs'"):
+    with pytest.raises(PipelineError, match="pair_channels sets how pairs and variance compare, and fusion has neit"):
         load_pipeline("recon_lift_cpu", ["model.fuser.params.fusion=[min, max]"])
 
 

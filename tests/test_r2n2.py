@@ -11,12 +11,14 @@ import pytest
 import torch
 
 from recon.core import (
+    CAMERA_DIM,
+    Camera,
     DataError,
     PipelineError,
-    build_model,
     collate_views,
     denormalize,
     load_pipeline,
+    visual_hull_through,
 )
 from recon.core.outputs.binvox import read_binvox, write_binvox
 from recon.core.run.datasets import dataset_root, ensure_dataset, open_split
@@ -26,7 +28,7 @@ from recon.plugins.datasets.r2n2_shapenet import (
     to_conventions,
 )
 
-from r2n2_fixture import CATEGORIES, SIZE, SPAN, build_fixture, camera_frame
+from r2n2_fixture import CATEGORIES, SIZE, blender_camera, build_fixture
 
 
 @pytest.fixture(scope="module")
@@ -86,16 +88,38 @@ def test_silhouettes_agree_with_the_voxels_through_the_cameras(fixture_root):
     centres = (np.argwhere(item["voxels"].numpy() > 0.5) + 0.5) / 32 - 0.5
     raw = (np.argwhere(from_conventions(item["voxels"].numpy() > 0.5)) + 0.5) / 32 - 0.5
 
-    def inside(points: np.ndarray, camera: np.ndarray, mask: np.ndarray) -> float:
-        _, right, up = camera_frame(float(camera[0]), float(camera[1]))
-        col = np.floor((points @ right / SPAN + 0.5) * SIZE).astype(int)
-        row = np.floor((0.5 - points @ up / SPAN) * SIZE).astype(int)
-        return float(mask[row.clip(0, SIZE - 1), col.clip(0, SIZE - 1)].mean())
+    def inside(points: np.ndarray, camera: Camera, mask: np.ndarray) -> float:
+        uv, _ = camera.project(points)
+        col, row = np.rint(uv).astype(int).clip(0, SIZE - 1).T
+        return float(mask[row, col].mean())
 
     for v in range(item["masks"].shape[0]):
-        mask, camera = item["masks"][v].numpy(), item["cameras"][v].numpy()
+        mask, camera = item["masks"][v].numpy(), Camera.from_vector(item["cameras"][v].numpy())
         assert inside(centres, camera, mask) > 0.97
         assert inside(raw, camera, mask) < 0.9
+
+
+def test_the_sources_cameras_are_the_renderers(fixture_root):
+    """Against the fixture's cameras, written from 3D-R2N2's Blender setup (the -sin az sign, the
+    default lens), and through the Pix2Vox crop and a resize."""
+    root, _ = fixture_root
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-0.5, 0.5, (64, 3))
+    for extra, (left, size) in ((["data.image_size=137", "data.source.params.crop=null"], (0, 137)),
+                                (["data.image_size=64"], (4, 128))):
+        item = open_split(spec_for(root, *extra), root, "test")[0]
+        folder = root / "ShapeNetRendering" / item["meta"]["taxonomy_id"] / item["meta"]["model_id"] / "rendering"
+        lines = (folder / "rendering_metadata.txt").read_text().splitlines()
+        for v, rendering in enumerate(item["renderings"].tolist()):
+            az, el, _, ratio, _ = (float(x) for x in lines[rendering].split())
+            K, R, t = blender_camera(az, el, ratio)
+            cam = points @ R.T + t
+            expected = (cam[:, :2] / cam[:, 2:] * np.diag(K)[:2] + K[:2, 2] - left + 0.5) * 64 / size - 0.5
+            if size == 137:
+                expected = cam[:, :2] / cam[:, 2:] * np.diag(K)[:2] + K[:2, 2]
+            got, depth = Camera.from_vector(item["cameras"][v].numpy()).project(points)
+            np.testing.assert_allclose(got, expected, atol=1e-3)
+            np.testing.assert_allclose(depth, cam[:, 2], atol=1e-5)
 
 
 # Items and batches -----------------------------------------------------------------------------
@@ -108,14 +132,11 @@ def test_items_follow_the_batch_contract_with_cameras(fixture_root):
     assert batch["images"].shape == (2, 3, 3, 64, 64) and batch["images"].dtype == torch.float32
     assert batch["masks"].shape == (2, 3, 64, 64) and batch["masks"].dtype == torch.bool
     assert batch["voxels"].shape == (2, 32, 32, 32)
-    assert batch["cameras"].shape == (2, 3, 5) and batch["cameras"].dtype == torch.float32
+    assert batch["cameras"].shape == (2, 3, CAMERA_DIM) and batch["cameras"].dtype == torch.float32
     assert batch["renderings"].tolist() == [[0, 1, 2], [0, 1, 2]]  # the first n at evaluation
     assert batch["views"] == ("r2n2_00", "r2n2_01", "r2n2_02")
     assert sorted(batch["kinds"]) == ["cone", "pyramid"]
     assert batch["meta"][0]["taxonomy_id"] in CATEGORIES
-    lines = (root / "ShapeNetRendering" / batch["meta"][0]["taxonomy_id"] / batch["meta"][0]["model_id"]
-             / "rendering" / "rendering_metadata.txt").read_text().splitlines()
-    assert np.allclose(batch["cameras"][0, 1].numpy(), [float(x) for x in lines[1].split()])
     # Background: Pix2Vox's fixed 240 at evaluation, under alpha 0 (but at the resized edges).
     rgb = denormalize(batch["images"][0, 0])
     background = ~batch["masks"][0, 0]
@@ -145,9 +166,17 @@ def test_view_count_and_views_must_agree(fixture_root):
         open_split(spec, root, "test")
 
 
-def test_lift_refuses_r2n2_views():
-    with pytest.raises(PipelineError, match=r"r2n2_00, r2n2_01 have no camera .* perspective cameras"):
-        build_model(load_pipeline("recon_lift_cpu", ["data.views=[r2n2_00, r2n2_01]"]))
+def test_the_true_masks_carve_the_voxels_through_the_cameras(fixture_root):
+    """The visual hull of a sample's 24 true masks through the source's cameras holds the object
+    and little more: the cameras, the crop and the voxel mapping agree."""
+    root, _ = fixture_root
+    spec = spec_for(root, "data.image_size=128", views=24)  # the crop, not resized: masks as rendered
+    item = open_split(spec, root, "test")[0]
+    hull = visual_hull_through(item["masks"][None], item["cameras"][None], 32)[0].numpy()
+    truth = item["voxels"].numpy() > 0.5
+    # The object stays (a voxel whose centre is a pixel's width inside an edge may go in one of 24 views) ...
+    assert (hull & truth).sum() / truth.sum() > 0.95
+    assert (hull & truth).sum() / (hull | truth).sum() > 0.7  # ... and 24 views carve most of the rest
 
 
 # Training and evaluation through the plugin -----------------------------------------------------
@@ -211,7 +240,7 @@ def test_malformed_metadata_line_is_named(fresh_root):
     lines = path.read_text().splitlines()
     lines[3] = "12.5 twenty 0 0.7 25"
     path.write_text("\n".join(lines) + "\n")
-    with pytest.raises(DataError, match=r"rendering_metadata\.txt:4: '12\.5 twenty 0 0\.7 25' is not a camera line"):
+    with pytest.raises(DataError, match=r"rendering_metadata\.txt:4: '12\.5 twenty 0 0\.7 25' is not a metadata line"):
         open_split(spec_for(fresh_root), fresh_root, "train")
 
 

@@ -94,6 +94,10 @@ class Fuser(Stage, nn.Module):
     out_spec: FeatureSpec
     # Whether the fuser serves any subset of the views it was built for, e.g. at inference.
     any_views: ClassVar[bool] = True
+    # A fuser that relates the views to the grid sets this; it is then passed ``cameras=``, the
+    # batch's cameras ``[B, V, CAMERA_DIM]`` (None where the batch has none: the five views' table).
+    uses_cameras: ClassVar[bool] = False
+
     def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:  # pragma: no cover
         raise NotImplementedError
 

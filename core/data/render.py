@@ -1,6 +1,8 @@
-"""Orthographic rendering of the views of docs/conventions.md by sphere tracing a shape's SDF.
+"""Rendering of a shape's views by sphere tracing its SDF: the five orthographic views of
+docs/conventions.md, or any camera.
 
-One ray per pixel centre, cast from the camera's face of the cube along the view's direction.
+One ray per pixel centre: for the five views cast from the camera's face of the cube along the
+view's direction, for a pinhole camera from its centre through the pixel.
 The hit pixels are the mask; their colour is a solid texture of the local hit point (so a
 pattern is the same object seen from every side), lit by a diffuse light plus ambient, and
 composited on a random background.
@@ -15,6 +17,7 @@ import cv2
 import numpy as np
 
 from ..config.data import BACKGROUND_KINDS as BACKGROUNDS
+from ..contracts.cameras import Camera
 from ..contracts.geometry import VIEWS
 from .pose import Pose
 from .shapes import Shape
@@ -86,27 +89,30 @@ def view_rays(view: str, size: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def trace(shape: Shape, pose: Pose, origins: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sphere-trace rays (world) against the posed shape. Returns the hit flags ``[N]`` and the
-    local hit points ``[n_hits, 3]`` in the order of the hit rays."""
+    """Sphere-trace rays (world) against the posed shape: one ``direction`` ``[3]`` for all (an
+    orthographic view) or one per ray ``[N, 3]`` (a pinhole camera). Returns the hit flags ``[N]``
+    and the local hit points ``[n_hits, 3]`` in the order of the hit rays."""
     q0 = pose.to_local(origins)
     d = pose.direction_to_local(direction)
+    per_ray = d.ndim == 2
     closed = shape.intersect(q0, d)
     if closed is not None:
         hit = np.isfinite(closed)
-        return hit, q0[hit] + closed[hit, None] * d
+        return hit, q0[hit] + closed[hit, None] * (d[hit] if per_ray else d)
     # Only rays through the bounding sphere can hit; they start where they enter it.
     radius = shape.bounding_radius * 1.001 + 1e-3
-    b = q0 @ d
+    b = (q0 * d).sum(-1) if per_ray else q0 @ d
     disc = b * b - ((q0 * q0).sum(-1) - radius * radius)
     idx = np.flatnonzero(disc > 0)
     root = np.sqrt(disc[idx])
     tau = np.maximum(-b[idx] - root, 0.0)
     t_exit = -b[idx] + root
     start = q0[idx]
+    dirs = d[idx] if per_ray else d
     hit = np.zeros(len(origins), dtype=bool)
     points = np.zeros((len(origins), 3))
     for _ in range(MAX_STEPS):
-        p = start + tau[:, None] * d
+        p = start + tau[:, None] * dirs
         dist = shape.sdf(p)
         done = dist < HIT_EPS
         hit[idx[done]] = True
@@ -121,6 +127,8 @@ def trace(shape: Shape, pose: Pose, origins: np.ndarray, direction: np.ndarray) 
             p[going],
             dist[going],
         )
+        if per_ray:
+            dirs = dirs[going]
         if not len(idx):
             break
     else:
@@ -195,8 +203,21 @@ def to_uint8(rgb: np.ndarray) -> np.ndarray:
 def render_view(
     shape: Shape, pose: Pose, look: Appearance, view: str, size: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The RGB image ``[size, size, 3]`` uint8 and the mask ``[size, size]`` uint8 (255 = object)."""
-    origins, direction = view_rays(view, size)
+    """The RGB image ``[size, size, 3]`` uint8 and the mask ``[size, size]`` uint8 (255 = object)
+    of one of the conventions' five views."""
+    return _rendered(shape, pose, look, *view_rays(view, size), size, rng)
+
+
+def render_camera(shape: Shape, pose: Pose, look: Appearance, camera: Camera,
+                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`render_view` through any square camera: one ray per pixel centre."""
+    if camera.width != camera.height:
+        raise ValueError(f"the renderer draws square images, got a {camera.width}x{camera.height} camera")
+    return _rendered(shape, pose, look, *camera.rays(), camera.width, rng)
+
+
+def _rendered(shape: Shape, pose: Pose, look: Appearance, origins: np.ndarray, direction: np.ndarray, size: int,
+              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     hit, local = trace(shape, pose, origins, direction)
     image = background(look.background, size, rng).reshape(-1, 3)
     image[hit] = shade(shape, pose, local, look)

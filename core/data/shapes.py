@@ -39,8 +39,8 @@ class Shape:
         return g / (2 * h)
 
     def intersect(self, origins: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
-        """Distances along ``direction`` to the first hit of each ray (inf: a miss), where a
-        closed form exists; None where the renderer must sphere-trace the SDF."""
+        """Distances along ``direction`` (``[3]`` for all rays, or ``[N, 3]``) to the first hit of each
+        ray (inf: a miss), where a closed form exists; None where the renderer must sphere-trace the SDF."""
         return None
 
     def project(self, p: np.ndarray, iterations: int = 4) -> np.ndarray:
@@ -68,8 +68,7 @@ class Ellipsoid(Shape):
     def intersect(self, origins, direction):
         # In coordinates scaled by the semi-axes the ellipsoid is the unit sphere.
         o, d = origins / self.half_extents, direction / self.half_extents
-        a = d @ d
-        b = o @ d
+        a, b = ((d * d).sum(-1), (o * d).sum(-1)) if d.ndim == 2 else (d @ d, o @ d)
         disc = b * b - a * ((o * o).sum(-1) - 1.0)
         root = np.sqrt(np.maximum(disc, 0.0))
         near, far = (-b - root) / a, (-b + root) / a
@@ -125,7 +124,7 @@ class Polytope(Shape):
     def intersect(self, origins, direction):
         # Slab method: the ray is inside between the last plane it enters and the first it leaves.
         # Sphere tracing would crawl along the silhouette, where the plane bound is loose.
-        along = self.normals @ direction
+        along = direction @ self.normals.T if direction.ndim == 2 else self.normals @ direction
         gap = self.offsets - origins @ self.normals.T  # >= 0 on the inner side of each plane
         with np.errstate(divide="ignore", invalid="ignore"):
             t = gap / along

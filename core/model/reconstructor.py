@@ -43,9 +43,10 @@ class Reconstructor(nn.Module):
             )
         return views
 
-    def forward(
-        self, images: torch.Tensor, views: Optional[Sequence[str]] = None, masks: Optional[torch.Tensor] = None
-    ) -> ReconOutput:
+    def forward(self, images: torch.Tensor, views: Optional[Sequence[str]] = None, masks: Optional[torch.Tensor] = None,
+                cameras: Optional[torch.Tensor] = None) -> ReconOutput:
+        """``cameras`` ``[B, V, CAMERA_DIM]``: the views' cameras, for a fuser that reads them; None
+        for the conventions' five views, whose cameras are their table's."""
         views = self.check_views(views)
         if images.ndim != 5 or images.shape[2] != 3 or images.shape[1] != len(views):
             raise ShapeError(
@@ -53,7 +54,7 @@ class Reconstructor(nn.Module):
                 f"got {list(images.shape)}"
             )
         features = self.encoder.encode(images, masks)
-        fused = self.fuser(features, views)
+        fused = self.fuser(features, views, cameras=cameras) if self.fuser.uses_cameras else self.fuser(features, views)
         return ReconOutput(self.decoder(fused.fused), fused.weights, fused.aux)
 
     def auxiliary_losses(self, out: ReconOutput, target: torch.Tensor) -> dict[str, torch.Tensor]:

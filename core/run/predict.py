@@ -21,7 +21,7 @@ def forward(model: torch.nn.Module, batch: dict, train: TrainSpec, device: torch
     bare = getattr(model, "module", model)  # a DDP wrapper runs the forward; the stages live inside it
     masks = batch.get("masks") if getattr(bare.encoder, "uses_masks", False) else None
     with autocast(train, device):
-        out = model(batch["images"], batch["views"], masks=masks)
+        out = model(batch["images"], batch["views"], masks=masks, cameras=batch.get("cameras"))
     return out._replace(logits=out.logits.float())
 
 

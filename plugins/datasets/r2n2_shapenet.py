@@ -9,11 +9,12 @@ unless given as absolute paths::
     ShapeNet.json    [{taxonomy_id, taxonomy_name, train: [ids], val: [ids], test: [ids]}, ...]
 
 Line ``i`` of ``rendering_metadata.txt`` describes ``ii.png``: azimuth, elevation, in-plane
-rotation (degrees), distance ratio and field of view (degrees). These five numbers travel with the
-views as ``cameras [V, 5]`` (and the rendering indices as ``renderings [V]``); no stage reads them
-yet. The views are named by their slot, ``r2n2_00`` .. : at evaluation slot ``i`` holds rendering
-``i`` (the first n, as Pix2Vox tests), in training n renderings drawn at random (as Pix2Vox trains),
-so only a fuser that serves any views fits (``view_attention``, ``mean``, ``max``).
+rotation (degrees), distance ratio and field of view. The views are named by their slot,
+``r2n2_00`` .. : at evaluation slot ``i`` holds rendering ``i`` (the first n, as Pix2Vox tests), in
+training n renderings drawn at random (as Pix2Vox trains). Each view travels with its camera
+(``cameras [V, CAMERA_DIM]``, after the crop and the resize), so a camera-aware fuser (``lift``)
+reads them as any fuser of any views (``view_attention``, ``mean``, ``max``) reads the images;
+``renderings [V]`` says which rendering each slot holds.
 
 Images: alpha 0 is background, composited on one colour per sample drawn from ``background``
 (Pix2Vox: 225..255 per channel in training, 240 at test), centre-cropped to ``crop`` (Pix2Vox's
@@ -22,12 +23,17 @@ evaluation) are the taxonomy names.
 
 Voxels: ShapeNet's models are y-up, and binvox keeps a model's axes, so :func:`read_binvox` (as
 binvox-rw-py's ``read_as_3d_array``, which 3D-R2N2 and Pix2Vox use) gives R2N2's grids as
-``[x, y (up), z]`` of the model. recon's world is z-up (docs/conventions.md); we turn the model as
-Blender's OBJ importer does with its defaults (forward -Z, up Y), the frame in which 3D-R2N2's
-renderer placed its cameras (at ``d * (cos az cos el, sin az cos el, sin el)``, looking at the
-origin): ``X = x, Y = -z, Z = y``. That is a rotation (determinant +1), never a mirror; on the grid
-``ours[i, j, k] = r2n2[i, k, D - 1 - j]`` (:func:`to_conventions`). It was worked out from those
-conventions and is tested on a fixture built to them, not on the released files (not available here).
+``[x, y (up), z]`` of the model. recon's world is z-up (docs/conventions.md): ``X = x, Y = -z,
+Z = y``, a rotation (determinant +1), never a mirror; on the grid ``ours[i, j, k] = r2n2[i, k,
+D - 1 - j]`` (:func:`to_conventions`). ShapeNet's models face +x, so azimuth 0 shows a model's
+front and recon's ``front`` view (at -y) sees its right side.
+
+Cameras (measured on real files of the release with ``bench/r2n2_cameras.py``): the 32^3 grid
+centred on the origin with the side the binvox header's scale gives, the camera at
+``d (cos el cos az, -cos el sin az, sin el)`` in recon's frame looking at the origin, up +z, with
+``d = R2N2_DISTANCE x`` the distance ratio in units of that side, and Blender's default lens
+(35 mm on a 32 mm sensor: ``R2N2_FOCAL`` of the image width); the metadata's fifth field did not
+set the lens.
 """
 
 from __future__ import annotations
@@ -47,20 +53,24 @@ from torch.utils.data import Dataset
 
 from recon.core import (
     DATASETS_DIR,
+    R2N2_DISTANCE,
     Augmenter,
+    Camera,
     DataError,
     DatasetSource,
     Params,
     PipelineError,
+    cameras_tensor,
     hookimpl,
     normalize,
+    r2n2_camera,
     read_binvox,
 )
 
 VIEW_PREFIX = "r2n2"
 SPLITS = ("train", "val", "test")
 METADATA = "rendering_metadata.txt"
-CAMERA_FIELDS = ("azimuth", "elevation", "in_plane", "distance_ratio", "fov")
+METADATA_FIELDS = ("azimuth", "elevation", "in_plane", "distance_ratio", "fov")
 
 
 def to_conventions(grid: np.ndarray) -> np.ndarray:
@@ -103,14 +113,14 @@ class R2N2Params(Params):
 
 @dataclass(frozen=True)
 class Model:
-    """One model of a split, checked on disk: where its files are and its cameras ``[24, 5]``."""
+    """One model of a split, checked on disk: where its files are and its renderings' metadata ``[24, 5]``."""
 
     taxonomy_id: str
     taxonomy_name: str
     model_id: str
     rendering_dir: Path
     binvox: Path
-    cameras: np.ndarray
+    metadata: np.ndarray
 
     @property
     def id(self) -> str:
@@ -139,12 +149,12 @@ def read_taxonomy(path: Path) -> list[dict]:
     return entries
 
 
-def read_cameras(path: Path) -> np.ndarray:
+def read_metadata(path: Path) -> np.ndarray:
     """``rendering_metadata.txt`` as float32 ``[N, 5]``, one line per rendering."""
     try:
         lines = path.read_text().splitlines()
     except FileNotFoundError as e:
-        raise DataError(f"{path} is missing; expected one line per rendering: {' '.join(CAMERA_FIELDS)}") from e
+        raise DataError(f"{path} is missing; expected one line per rendering: {' '.join(METADATA_FIELDS)}") from e
     rows = []
     for number, line in enumerate(lines, 1):
         if not line.strip():
@@ -153,13 +163,13 @@ def read_cameras(path: Path) -> np.ndarray:
             values = [float(v) for v in line.split()]
         except ValueError:
             values = []
-        if len(values) != len(CAMERA_FIELDS) or not np.isfinite(values).all():
+        if len(values) != len(METADATA_FIELDS) or not np.isfinite(values).all():
             raise DataError(
-                f"{path}:{number}: {line!r} is not a camera line; expected {len(CAMERA_FIELDS)} numbers: "
-                + " ".join(CAMERA_FIELDS)
+                f"{path}:{number}: {line!r} is not a metadata line; expected {len(METADATA_FIELDS)} numbers: "
+                + " ".join(METADATA_FIELDS)
             )
         rows.append(values)
-    return np.asarray(rows, dtype=np.float32).reshape(-1, len(CAMERA_FIELDS))
+    return np.asarray(rows, dtype=np.float32).reshape(-1, len(METADATA_FIELDS))
 
 
 def rendering_file(index: int) -> str:
@@ -174,19 +184,19 @@ def _check_model(entry: dict, model_id: str, renderings: Path, voxels: Path, vie
     for path, what in ((folder, "its renderings folder"), (binvox, "its voxels")):
         if not path.exists():
             raise DataError(f"model {tid}/{model_id} ({entry['taxonomy_name']}): {path} is missing ({what})")
-    cameras = read_cameras(folder / METADATA)
-    if len(cameras) < views:
+    metadata = read_metadata(folder / METADATA)
+    if len(metadata) < views:
         raise DataError(
-            f"model {tid}/{model_id}: {folder / METADATA} describes {len(cameras)} renderings; "
+            f"model {tid}/{model_id}: {folder / METADATA} describes {len(metadata)} renderings; "
             f"the source needs {views} views"
         )
-    for i in range(len(cameras)):
+    for i in range(len(metadata)):
         if not (folder / rendering_file(i)).is_file():
             raise DataError(
                 f"model {tid}/{model_id} ({entry['taxonomy_name']}): view {folder / rendering_file(i)} "
-                f"is missing ({METADATA} describes {len(cameras)} renderings)"
+                f"is missing ({METADATA} describes {len(metadata)} renderings)"
             )
-    return Model(tid, str(entry["taxonomy_name"]), model_id, folder, binvox, cameras)
+    return Model(tid, str(entry["taxonomy_name"]), model_id, folder, binvox, metadata)
 
 
 def index_split(
@@ -225,12 +235,12 @@ def _read_rgba(path: Path) -> np.ndarray:
     return cv2.cvtColor(array, cv2.COLOR_BGRA2RGBA)
 
 
-def _centre_crop(array: np.ndarray, size: Optional[int]) -> np.ndarray:
-    h, w = array.shape[:2]
+def _crop_window(h: int, w: int, size: Optional[int]) -> tuple[int, int, int, int]:
+    """``(top, left, height, width)`` of the centre crop of an ``h x w`` image."""
     if size is None or (h <= size and w <= size):
-        return array
+        return 0, 0, h, w
     top, left = max((h - size) // 2, 0), max((w - size) // 2, 0)
-    return array[top : top + size, left : left + size]
+    return top, left, min(size, h), min(size, w)
 
 
 def _resize(array: np.ndarray, size: int, nearest: bool) -> np.ndarray:
@@ -269,26 +279,39 @@ class R2N2Dataset(Dataset):
 
     def _renderings(self, model: Model) -> list[int]:
         if self.train:
-            return torch.randperm(len(model.cameras))[: self.n_views].tolist()
+            return torch.randperm(len(model.metadata))[: self.n_views].tolist()
         return list(range(self.n_views))
 
-    def _voxels(self, model: Model) -> np.ndarray:
-        grid = read_binvox(model.binvox).voxels
-        if grid.shape[0] != self.resolution:
+    def _voxels(self, model: Model) -> tuple[np.ndarray, float]:
+        """The model's grid in recon's axes, and its side in the renderer's units (the binvox scale)."""
+        box = read_binvox(model.binvox)
+        if box.voxels.shape[0] != self.resolution:
             raise DataError(
-                f"{model.binvox} is {grid.shape[0]}^3; the pipeline's data.resolution is {self.resolution} "
+                f"{model.binvox} is {box.voxels.shape[0]}^3; the pipeline's data.resolution is {self.resolution} "
                 "(ShapeNetVox32 is 32^3)"
             )
-        return to_conventions(grid)
+        return to_conventions(box.voxels), box.scale
+
+    def _camera(self, model: Model, rendering: int, scale: float, shape: tuple[int, int]) -> Camera:
+        """The camera of one rendering, as its image reaches the model: cropped, then resized."""
+        azimuth, elevation, in_plane, ratio = (float(x) for x in model.metadata[rendering, :4])
+        camera = r2n2_camera(azimuth, elevation, ratio * R2N2_DISTANCE / scale, shape[1], in_plane=in_plane)
+        camera = Camera(camera.model, camera.K, camera.R, camera.t, shape[1], shape[0])
+        top, left, h, w = _crop_window(*shape, self.params.crop)
+        return camera.cropped(left, top, w, h).resized(self.image_size, self.image_size)
 
     def __getitem__(self, index: int) -> dict:
         model = self.models[index]
         chosen = self._renderings(model)
         low, high = self.params.background.train if self.train else self.params.background.eval
         colour = torch.randint(low, high + 1, (3,)).numpy().astype(np.uint8)
-        images, masks = [], []
+        grid, scale = self._voxels(model)
+        images, masks, cameras = [], [], []
         for i in chosen:
-            rgba = _centre_crop(_read_rgba(model.rendering_dir / rendering_file(i)), self.params.crop)
+            rgba = _read_rgba(model.rendering_dir / rendering_file(i))
+            cameras.append(self._camera(model, i, scale, rgba.shape[:2]))
+            top, left, h, w = _crop_window(*rgba.shape[:2], self.params.crop)
+            rgba = rgba[top : top + h, left : left + w]
             foreground = rgba[..., 3] > 0
             rgb = np.where(foreground[..., None], rgba[..., :3], colour)
             images.append(_resize(rgb, self.image_size, nearest=False))
@@ -301,7 +324,7 @@ class R2N2Dataset(Dataset):
             "id": model.id,
             "images": normalize(images_t),
             "masks": masks_t,
-            "voxels": torch.from_numpy(self._voxels(model).astype(np.float32)),
+            "voxels": torch.from_numpy(grid.astype(np.float32)),
             "points": torch.zeros((0, 3)),
             "kind": model.taxonomy_name,
             "views": self.views,
@@ -311,7 +334,7 @@ class R2N2Dataset(Dataset):
                 "model_id": model.model_id,
                 "renderings": chosen,
             },
-            "cameras": torch.from_numpy(model.cameras[chosen]),
+            "cameras": cameras_tensor(cameras),
             "renderings": torch.tensor(chosen, dtype=torch.long),
         }
 

@@ -1,5 +1,11 @@
-"""Camera-aware lifting: each view's feature map is extruded along its viewing axis into a voxel
-grid, and the views are fused per voxel.
+"""Camera-aware lifting: each view's feature map is extruded through its camera into a voxel grid,
+and the views are fused per voxel.
+
+Each voxel samples each view's map where its centre projects through the view's camera (the
+batch's ``cameras``; for the conventions' five views, their table), so the cameras may be
+perspective or orthographic at any pose, the map and the grid may have any sizes, and the views
+may be any number in any order. For the five axis-aligned views the lifted map is a strided view
+of the map itself (no ``R'^3`` copy).
 
 With ``intervals`` the encoder's first three channels are also read, per pixel, as whether the
 view's ray meets the object and where it enters and leaves it; the soft interval along each ray
@@ -11,10 +17,6 @@ all the views' predicted silhouettes leaves each ray, which the other views fix.
 where its rays leave the object either; with ``exits: opposite`` a view whose opposite view is
 given (front and back, left and right) reads its exits off that view's entries, the same rays
 from the side that sees that surface, and predicts its own only where no view looks back.
-
-Each voxel samples each view's map where its centre projects (``recon.core.contracts.geometry.lift``), so
-the map and the grid may have any sizes, and the only geometry is the geometry module's: a
-perspective camera changes nothing here.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from pydantic import Field, model_validator
 from torch import nn
 
 from recon.core import (
+    CAMERA_DIM,
     BuildContext,
     Conv3d,
     FeatureSpec,
@@ -37,17 +40,17 @@ from recon.core import (
     ShapeError,
     as_seen_from,
     hookimpl,
-    hull_intervals,
-    interval_volume,
-    lift,
-    no_camera_message,
+    hull_rays,
+    interval_through,
+    lift_through,
     opposite_view,
-    ray_intervals,
+    rays_of_grid,
     resample_maps,
-    without_camera,
+    table_cameras,
+    table_view,
 )
 
-Statistic = Literal["mean", "max", "min", "attention", "pairs"]
+Statistic = Literal["mean", "max", "min", "attention", "pairs", "variance"]
 # The fraction of the hull's span that an entry or exit map of zeros carves from its end of a ray,
 # so that a fresh encoder starts near the hull rather than carving it away. The fraction is the map
 # plus this, unbounded: a sigmoid of it saturated at the hull's ends, where most rays of a round
@@ -63,14 +66,15 @@ class LiftParams(Params):
     fusion: list[Statistic] = Field(
         default_factory=lambda: ["mean", "max"], min_length=1,
         description="per-voxel statistics over views, concatenated; attention: learned per-voxel softmax over views; "
-                    "pairs: each pair of views' mean squared feature difference (V(V-1)/2 channels)",
+                    "pairs: each pair of views' mean squared feature difference (V(V-1)/2 channels, the pipeline's "
+                    "views only); variance: the views' variance of those features (1 channel, any views)",
     )
     channels: Optional[int] = Field(None, ge=1, description="1x1x1 projection of the statistics to C'; none: keep them")
     sampling: Literal["bilinear", "nearest"] = "bilinear"
     pair_channels: Optional[int] = Field(
         None,
         ge=1,
-        description="pairs compare only the maps' last N channels "
+        description="pairs and variance compare only the maps' last N channels "
         "(3: the RGB that unet2d's image option appends); none: all past the intervals'",
     )
     intervals: bool = Field(
@@ -91,15 +95,16 @@ class LiftParams(Params):
     def _settings_that_need_another(self) -> "LiftParams":
         if self.exits != "predicted" and not self.intervals:
             raise ValueError("exits sets where the intervals' rays leave the object, and intervals is false")
-        if self.pair_channels is not None and "pairs" not in self.fusion:
-            raise ValueError("pair_channels sets how pairs compare, and fusion has no 'pairs'")
+        if self.pair_channels is not None and not {"pairs", "variance"} & set(self.fusion):
+            raise ValueError("pair_channels sets how pairs and variance compare, and fusion has neither")
         return self
 
 
 class LiftFuser(Fuser):
     name = "lift"
-    summary = ("extrudes each view's map along its camera axis, fuses per voxel over any views "
+    summary = ("extrudes each view's map through its camera, fuses per voxel over any views and cameras "
                "(optionally carving each ray's interval)")
+    uses_cameras = True
     Params = LiftParams
     takes = frozenset({"spatial"})
     # Tried and not kept (docs/experiments.md): carving finer than the lifted grid; pairs of the
@@ -108,9 +113,6 @@ class LiftFuser(Fuser):
 
     def __init__(self, params: LiftParams, ctx: BuildContext):
         super().__init__()
-        unknown = without_camera(ctx.views)
-        if unknown:
-            raise PipelineError(f"fuser 'lift' at model.fuser: {no_camera_message(unknown)}")
         self.resolution = params.resolution or ctx.resolution
         self.views = tuple(ctx.views)
         self.fusion = tuple(params.fusion)
@@ -136,9 +138,10 @@ class LiftFuser(Fuser):
                 f"fuser 'lift' at model.fuser.params.fusion: 'pairs' compares views two by two, "
                 f"but the pipeline has one view ({ctx.views[0]})"
             )
-        if "pairs" in self.fusion and self.intervals and c == 3:
+        compares = [s for s in ("pairs", "variance") if s in self.fusion]
+        if compares and self.intervals and c == 3:
             raise PipelineError(
-                "fuser 'lift' at model.fuser.params.fusion: 'pairs' compares the features past the "
+                f"fuser 'lift' at model.fuser.params.fusion: {compares[0]!r} compares the features past the "
                 f"intervals' 3 channels, and {ctx.input.describe()} has no more; give the encoder "
                 "out_channels > 3"
             )
@@ -153,56 +156,62 @@ class LiftFuser(Fuser):
         # lifted score of the map: scored in 2D, at h*w rather than R^3 points per view.
         self.score = nn.Conv2d(c, 1, 1) if "attention" in self.fusion else None
         # Each statistic's channels in the fused volume, in the order of `fusion`.
-        widths = [pairs if s == "pairs" else c + self.intervals for s in self.fusion]
+        widths = [{"pairs": pairs, "variance": 1}.get(s, c + self.intervals) for s in self.fusion]
         starts = [sum(widths[:i]) for i in range(len(widths))]
         self.columns = {s: range(a, a + w) for s, a, w in zip(self.fusion, starts, widths)}
         stacked = sum(widths)
         self.project = Conv3d(stacked, params.channels, 1) if params.channels else None
         self.out_spec = FeatureSpec("volume", params.channels or stacked, (r,))
 
-    def lifted(self, features: torch.Tensor, views: tuple[str, ...]) -> list[torch.Tensor]:
-        """Per-view maps ``[B, V, C, h, w]`` to each view's volume ``[B, C, R', R', R']``, a strided
-        view of its map (no ``R'^3`` copy)."""
-        unknown = without_camera(views)
-        if unknown:
-            raise ShapeError(f"fuser 'lift': {no_camera_message(unknown)}")
-        return [lift(features[:, i], name, self.resolution, self.sampling) for i, name in enumerate(views)]
+    def cameras_of(self, features: torch.Tensor, views: tuple[str, ...],
+                   cameras: Optional[torch.Tensor]) -> torch.Tensor:
+        """The batch's cameras ``[B, V, D]``, or the conventions' table for the five views."""
+        b, v = features.shape[:2]
+        if cameras is None:
+            return table_cameras(views, 1, b).to(features.device)
+        if tuple(cameras.shape) != (b, v, CAMERA_DIM):
+            raise ShapeError(f"fuser 'lift': cameras must be [B, V, {CAMERA_DIM}] = [{b}, {v}, {CAMERA_DIM}] for "
+                             f"these features, got {list(cameras.shape)}")
+        return cameras
 
-    def lift(self, features: torch.Tensor, views: tuple[str, ...]) -> torch.Tensor:
-        """Per-view maps ``[B, V, C, h, w]`` to per-view volumes ``[B, V, C, R', R', R']``."""
-        return torch.stack(self.lifted(features, views), dim=1)
+    def lifted(self, features: torch.Tensor, cameras: torch.Tensor) -> list[torch.Tensor]:
+        """Per-view maps ``[B, V, C, h, w]`` to each view's volume ``[B, C, R', R', R']`` (for the five
+        views a strided view of its map, no ``R'^3`` copy)."""
+        return [lift_through(features[:, i], cameras[:, i], self.resolution, self.sampling)
+                for i in range(features.shape[1])]
 
-    def forward(self, features: torch.Tensor, views: tuple[str, ...]) -> FusionOutput:
+    def lift(self, features: torch.Tensor, views: tuple[str, ...],
+             cameras: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """Per-view maps ``[B, V, C, h, w]`` to per-view volumes ``[B, V, C, R', R', R']`` (to inspect them)."""
+        return torch.stack(self.lifted(features, self.cameras_of(features, tuple(views), cameras)), dim=1)
+
+    def forward(self, features: torch.Tensor, views: tuple[str, ...],
+                cameras: Optional[torch.Tensor] = None) -> FusionOutput:
         if not self.any_views and tuple(views) != self.views:
             raise ShapeError(
                 "fuser 'lift': fusion 'pairs' has channels for each pair of the pipeline's views, so it "
                 f"needs those views in that order ({', '.join(self.views)}), got {', '.join(views)}"
             )
-        volumes = self.lifted(features, views)
+        cameras = self.cameras_of(features, tuple(views), cameras)
+        volumes = self.lifted(features, cameras)
         groups, aux = [volumes], None
         if self.intervals:
-            aux = self.ray_maps(features, views)
+            aux = self.ray_maps(features, cameras)
             hit = torch.sigmoid(aux["hit"])
-            aux["views"] = views
             # Fused beside the features rather than concatenated to them: no second copy of the
             # per-view volumes, and the same channels (each statistic's features, then its carving).
-            groups.append(
-                [
-                    interval_volume(hit[:, i], aux["near"][:, i], aux["far"][:, i], name, self.sharpness)[:, None]
-                    for i, name in enumerate(views)
-                ]
-            )
+            groups.append([
+                interval_through(hit[:, i], aux["near"][:, i], aux["far"][:, i], cameras[:, i], self.resolution,
+                                 self.sharpness)[:, None]
+                for i in range(len(views))
+            ])
         parts, weights = [], None  # (statistics, their volume [B, k, R', R', R'])
         if self.reduced:
-            parts.append(
-                (
-                    self.reduced,
-                    _ViewStatistics.apply(self.reduced, len(groups), *(v for group in groups for v in group)),
-                )
-            )
+            volumes = [v for group in groups for v in group]
+            parts.append((self.reduced, _ViewStatistics.apply(self.reduced, len(groups), *volumes)))
         if "attention" in self.fusion:
-            scores = self.lift(self.score(features.flatten(0, 1)).unflatten(0, features.shape[:2]), views)
-            weights = scores.softmax(dim=1)  # [B, V, 1, R', R', R']
+            score = self.score(features.flatten(0, 1)).unflatten(0, features.shape[:2])
+            weights = torch.stack(self.lifted(score, cameras), dim=1).softmax(dim=1)  # [B, V, 1, R', R', R']
             parts.append(
                 (
                     ("attention",),
@@ -210,17 +219,11 @@ class LiftFuser(Fuser):
                 )
             )
         if "pairs" in self.fusion:
-            parts.append((("pairs",), self.pairs(features, views)))
+            parts.append((("pairs",), _pairwise_distances(self.lifted(features[:, :, self.compared], cameras))))
+        if "variance" in self.fusion:
+            parts.append((("variance",), _variance(self.lifted(features[:, :, self.compared], cameras))))
         fused = self.projected(parts) if self.project is not None else self.concatenated(parts)
         return FusionOutput(fused, weights.squeeze(2) if weights is not None else None, aux)
-
-    def pairs(self, features: torch.Tensor, views: tuple[str, ...]) -> torch.Tensor:
-        """Each pair of views' colour (feature) difference per lifted voxel: ``[B, V(V-1)/2, R', R', R']``."""
-        # The features only: the ray channels of two views describe different rays.
-        maps = features[:, :, self.compared]
-        return _pairwise_distances(
-            [lift(maps[:, i], name, self.resolution, self.sampling) for i, name in enumerate(views)]
-        )
 
     def projected(self, parts: list[tuple[tuple[str, ...], torch.Tensor]]) -> torch.Tensor:
         """The 1x1x1 projection of the statistics, as a sum of matrix products of each part with
@@ -248,44 +251,62 @@ class LiftFuser(Fuser):
             else by_statistic[self.fusion[0]]
         )
 
-    def ray_maps(self, features: torch.Tensor, views: tuple[str, ...]) -> dict[str, torch.Tensor]:
-        """Channels 0-2 at the grid's pixels ``[B, V, R', R']``: hit logits, entry and exit depths,
-        the depths read as fractions of the predicted hull's span along each ray, counted from
-        its ends (the span is a constant there: the silhouettes learn from their own loss, not
-        through the hull); with ``exits: opposite``, channel 2 goes unread where a view looks back."""
-        head = resample_maps(features[:, :, :3].float(), self.resolution, self.sampling)
+    def ray_maps(self, features: torch.Tensor, cameras: torch.Tensor) -> dict[str, Any]:
+        """Channels 0-2 at the pixels of the views' rays ``[B, V, h, w]`` (the grid's for the five
+        views): hit logits, entry and exit depths, the depths read as fractions of the predicted
+        hull's span along each ray, counted from its ends (the span is a constant there: the
+        silhouettes learn from their own loss, not through the hull); with ``exits: opposite``,
+        channel 2 goes unread where a view looks back."""
+        # The table's names where every camera is a view of the table: the exact axis-aligned rays.
+        names = [table_view(cameras[:, i]) for i in range(cameras.shape[1])]
+        table = tuple(names) if all(names) else None
+        head = features[:, :, :3].float()
+        if table is not None:
+            head = resample_maps(head, self.resolution, self.sampling)
         with torch.no_grad():
-            _, low, high = hull_intervals(head[:, :, 0] > 0, views)
+            _, low, high = hull_rays(head[:, :, 0] > 0, cameras, self.resolution, views=table)
         span = high - low
         near = low + span * (head[:, :, 1] + _CARVED_AT_ZERO)
         far = high - span * (head[:, :, 2] + _CARVED_AT_ZERO)
-        if self.exits == "opposite":
+        if self.exits == "opposite" and table is not None:
             # The opposite view's ray depths run the other way: its entry at depth d is an exit at 1 - d.
-            opposites = [opposite_view(name, views) for name in views]
+            opposites = [opposite_view(name, table) for name in table]
             far = torch.stack(
-                [
-                    far[:, i] if o is None else 1 - as_seen_from(near[:, views.index(o)], o, name)
-                    for i, (name, o) in enumerate(zip(views, opposites))
-                ],
+                [far[:, i] if o is None else 1 - as_seen_from(near[:, table.index(o)], o, name)
+                 for i, (name, o) in enumerate(zip(table, opposites))],
                 dim=1,
             )
-        return {"hit": head[:, :, 0], "near": near, "far": far}
+        return {"hit": head[:, :, 0], "near": near, "far": far, "cameras": cameras}
 
     def auxiliary_losses(self, aux: dict[str, Any], target: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Each view's hit (BCE) and entry and exit depths (L1 in grid sides, where the ray hits)
+        """Each view's hit (BCE) and entry and exit depths (L1 in depth fractions, where the ray hits)
         against the target's rays at the lifted resolution, where a voxel is occupied if any of
         the target's voxels inside it is (so the intervals never carve into the object)."""
         grids = target.float()
         if grids.shape[-1] != self.resolution:
             grids = F.adaptive_max_pool3d(grids[:, None], self.resolution)[:, 0]
         hit_loss = depth_loss = 0.0
-        for i, name in enumerate(aux["views"]):
-            hit, near, far = ray_intervals(grids > 0.5, name)
+        cameras, v = aux["cameras"], aux["hit"].shape[1]
+        for i in range(v):
+            hit, near, far = rays_of_grid(grids > 0.5, cameras[:, i], *aux["hit"].shape[-2:])
             hit_loss = hit_loss + F.binary_cross_entropy_with_logits(aux["hit"][:, i], hit.float())
             error = (aux["near"][:, i] - near).abs() + (aux["far"][:, i] - far).abs()
             depth_loss = depth_loss + (error * hit).sum() / hit.sum().clamp(min=1)
-        v, w = len(aux["views"]), self.interval_weight
+        w = self.interval_weight
         return {"interval_hit": w * hit_loss / v, "interval_depth": w * depth_loss / v}
+
+
+def _variance(views: list[torch.Tensor]) -> torch.Tensor:
+    """Each view's ``[B, C, ...]`` to ``[B, 1, ...]``: per voxel the views' variance of the features,
+    averaged over the channels. Photo-consistency as :func:`_pairwise_distances` reads it (their mean
+    over pairs is ``2 V / (V - 1)`` times this), in one channel whatever the number of views."""
+    total = squares = None
+    for v in views:
+        v = v.float()
+        total = v if total is None else total + v
+        squares = v * v if squares is None else squares + v * v
+    mean = total / len(views)
+    return (squares / len(views) - mean * mean).clamp(min=0).mean(dim=1, keepdim=True)
 
 
 def _pairwise_distances(views: list[torch.Tensor]) -> torch.Tensor:
