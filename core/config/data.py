@@ -5,8 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal, Optional
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
+from ..contracts.cameras import R2N2_FOCAL
 from ..contracts.geometry import VIEW_NAMES, ViewError, check_views
 from ..contracts.nodes import StageSpec, Strict
 
@@ -101,6 +102,41 @@ class AugmentSpec(Strict):
         return any(getattr(self, name).p > 0 for name in type(self).model_fields)
 
 
+RIG_PREFIX = {"r2n2": "r2n2", "sphere": "sphere"}  # a rig's views are named <prefix>_<index>
+
+
+class RigSpec(Strict):
+    """The cameras the synthetic generator renders each sample through."""
+
+    type: Literal["orthographic5", "r2n2", "sphere"] = Field(
+        "orthographic5", description="orthographic5: the conventions' five views (data.views of them); r2n2: "
+        "perspective views drawn as 3D-R2N2 drew them (azimuth uniform in [0, 360), elevation in [25, 30], "
+        "distance ratio in [0.65, 0.95], Blender's lens); sphere: N views spread evenly over a sphere")
+    views: Optional[int] = Field(None, ge=1, le=64, description="views per sample: r2n2 24 by default; sphere: N "
+                                 "(required)")
+    distance: float = Field(2.0, gt=0.5, le=100, description="sphere: the cameras' distance from the cube's centre")
+    focal: float = Field(R2N2_FOCAL, gt=0, le=100, description="r2n2, sphere: focal length as a fraction of the "
+                         "image's width (35/32: Blender's default lens)")
+
+    @model_validator(mode="after")
+    def _count(self) -> "RigSpec":
+        if self.type == "orthographic5" and self.views is not None:
+            raise ValueError("views sets how many views a perspective rig renders; orthographic5 renders data.views")
+        if self.type == "sphere" and self.views is None:
+            raise ValueError("a sphere rig needs its number of views (rig.views)")
+        return self
+
+    @property
+    def count(self) -> int:
+        return self.views or 24
+
+    def view_names(self) -> Optional[tuple[str, ...]]:
+        """The names of the views this rig renders, or None for orthographic5 (data.views)."""
+        if self.type == "orthographic5":
+            return None
+        return tuple(f"{RIG_PREFIX[self.type]}_{i:02d}" for i in range(self.count))
+
+
 class DataSpec(Strict):
     """Where the samples come from and how they look. Defaults follow the seed paper."""
 
@@ -115,7 +151,15 @@ class DataSpec(Strict):
     seed: int = 0
     resolution: Literal[16, 32, 64, 128] = 64
     image_size: int = Field(224, ge=16, le=1024)
-    views: list[str] = Field(default_factory=lambda: list(VIEW_NAMES))
+    views: list[str] = Field(default_factory=lambda: list(VIEW_NAMES), description="the views the model takes, in "
+                             "order: of the conventions' five, or slots of a dataset's own views (r2n2_00, ...)")
+    rig: RigSpec = Field(default_factory=RigSpec)
+    view_draw: Literal["named", "random"] = Field(
+        "named", description="named: each view is read by its name; random: the dataset holds more views than the "
+        "model takes (a rig's, R2N2's 24): training draws them at random for the slots, evaluation takes the first")
+    train_views: Optional[tuple[int, int]] = Field(
+        None, description="view_draw random: each training batch takes k views, k uniform in [low, high], so the "
+        "model serves any k from low to len(views); none: always len(views)")
     kinds: list[str] = Field(default_factory=lambda: list(SHAPE_KINDS))
     pose: Literal["none", "yaw", "any"] = "any"
     points: int = Field(2048, ge=1)
@@ -131,6 +175,20 @@ class DataSpec(Strict):
             return list(check_views(v))
         except ViewError as e:
             raise ValueError(str(e)) from e
+
+    @model_validator(mode="after")
+    def _views_of_the_rig(self) -> "DataSpec":
+        names = self.rig.view_names()
+        if names is not None and self.source.type == "synthetic":
+            if list(self.views) != list(names[: len(self.views)]):
+                raise ValueError(f"views must be the first of the {self.rig.type} rig's views "
+                                 f"({', '.join(names[:3])}, ...): the slots the model takes")
+        if self.train_views is not None:
+            low, high = self.train_views
+            if self.view_draw != "random" or not 1 <= low <= high <= len(self.views):
+                raise ValueError(f"train_views needs view_draw: random and 1 <= low <= high <= {len(self.views)} "
+                                 f"(the number of views), got {list(self.train_views)}")
+        return self
 
     @field_validator("kinds")
     @classmethod

@@ -6,9 +6,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
+from ..contracts.cameras import Camera, cameras_tensor
 from ..contracts.errors import DataError
-from ..contracts.geometry import VIEW_NAMES, ViewError, check_views, project_mask, resize_mask
+from ..contracts.geometry import VIEW_NAMES, VIEWS, ViewError, check_views, project_mask, resize_mask
+from ..contracts.lifting import march
 from . import layout
 from .split import SPLITS
 
@@ -73,7 +76,8 @@ def check_sample(root: Path, sid: str, views, resolution: int | None, min_iou: f
              for v in views}
     voxels = attempt(layout.VOXELS, lambda: layout.read_voxels(root, sid, resolution))
     attempt(layout.POINTS, lambda: layout.read_points(root, sid))
-    attempt(layout.META, lambda: layout.read_meta(root, sid, required=True))
+    meta = attempt(layout.META, lambda: layout.read_meta(root, sid, required=True)) or {}
+    cameras = meta.get("cameras") if isinstance(meta.get("cameras"), dict) else {}
     sizes = {im.shape[:2] for im in images.values() if im is not None}
     if len(sizes) > 1:
         problems.append(Problem(sid, None, f"views differ in size: {sorted(sizes)}"))
@@ -89,12 +93,34 @@ def check_sample(root: Path, sid: str, views, resolution: int | None, min_iou: f
         stray = np.count_nonzero((mask != 0) & (mask != 255))
         if stray:
             problems.append(Problem(sid, name, f"has {stray} pixels neither 0 nor 255"))
-        if voxels is not None:
+        if voxels is None:
+            continue
+        if v in cameras:
+            camera = attempt(layout.META, lambda v=v: Camera.from_json(cameras[v], f"meta.json cameras.{v}"))
+            if camera is None:
+                continue
+            if (camera.width, camera.height) != (mask.shape[1], mask.shape[0]):
+                problems.append(Problem(sid, layout.META, f"cameras.{v} is {camera.width}x{camera.height} px; "
+                                                          f"{name} is {mask.shape[1]}x{mask.shape[0]}"))
+                continue
+            iou = _iou(mask != 0, seen_through(voxels, camera))
+        elif v in VIEWS:
             iou = _iou(resize_mask(mask, voxels.shape[0]), project_mask(voxels, v))
-            if iou < min_iou:
-                problems.append(Problem(sid, name, f"disagrees with the projection of voxels.npy "
-                                                   f"(IoU {iou:.3f} < {min_iou}): a wrong view, axis or flip?"))
+        else:
+            problems.append(Problem(sid, layout.META, f"view {v!r} has no camera (no cameras.{v}, and it is not one "
+                                                      "of the conventions' five views)"))
+            continue
+        if iou < min_iou:
+            problems.append(Problem(sid, name, f"disagrees with the projection of voxels.npy "
+                                               f"(IoU {iou:.3f} < {min_iou}): a wrong view, camera, axis or flip?"))
     return problems
+
+
+def seen_through(voxels: np.ndarray, camera: Camera) -> np.ndarray:
+    """The silhouette ``[H, W]`` (bool) of a grid seen through ``camera``: its rays that meet an occupied voxel."""
+    volume = torch.from_numpy(np.ascontiguousarray(voxels, dtype=bool))[None]
+    hit, _, _ = march(volume, cameras_tensor([camera]), camera.height, camera.width)
+    return hit[0].numpy()
 
 
 def check_dataset(root: str | Path, min_iou: float = MIN_IOU) -> list[Problem]:

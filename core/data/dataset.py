@@ -7,7 +7,7 @@ present) and the files of each sample; voxels may be bool or uint8; meta.json is
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Literal, Sequence
 
 import cv2
 import numpy as np
@@ -15,11 +15,14 @@ import torch
 from torch.utils.data import Dataset
 
 from ..config.data import AugmentSpec
+from ..contracts.cameras import Camera, cameras_tensor, view_camera
 from ..contracts.errors import DataError
-from ..contracts.geometry import VIEW_NAMES, ViewError, check_views, view_symmetries
+from ..contracts.geometry import VIEW_NAMES, VIEWS, ViewError, check_views, view_symmetries
 from ..contracts.images import normalize
 from . import layout
 from .augment import Augmenter
+
+Draw = Literal["named", "random", "first"]
 
 
 class MultiViewDataset(Dataset):
@@ -29,17 +32,32 @@ class MultiViewDataset(Dataset):
     ``views``: names in the order wanted (default: the manifest's views, else all five).
     ``augment``: applied to every item (pass it for training only). ``image_size``: resize
     views (and masks) to this square size when they differ.
+    ``draw``: named: each view read by its name; random (training) or first (evaluation): the
+    dataset holds more views than ``views`` (a rig's): ``views`` are slots, filled with as many
+    of the dataset's views drawn at random, or with its first ones. ``view_counts`` (low, high):
+    each training batch takes k of the slots, k uniform in [low, high] (:func:`..run.loader.make_loader`
+    draws k per batch and asks for items ``(index, k)``).
+
+    Every item carries its views' cameras ``[V, CAMERA_DIM]``, as the sample's meta.json gives
+    them, else (the five views) the conventions' table, for the images as resized.
     """
 
     def __init__(self, root: str | Path, split: str = "train", views: Sequence[str] | None = None,
-                 augment: AugmentSpec | None = None, image_size: int | None = None, load_points: bool = True):
+                 augment: AugmentSpec | None = None, image_size: int | None = None, load_points: bool = True,
+                 draw: Draw = "named", view_counts: tuple[int, int] | None = None):
         self.root = Path(root)
         manifest = layout.read_manifest(self.root)
         self.ids = self._split_ids(manifest, split)
+        stored = manifest.get("views") or list(VIEW_NAMES)
         try:
-            self.views = check_views(views or manifest.get("views") or VIEW_NAMES)
+            self.views = check_views(views or stored)
         except ViewError as e:
             raise DataError(f"{self.root}: {e}") from e
+        self.draw, self.stored = draw, tuple(stored)
+        if draw != "named" and len(self.views) > len(self.stored):
+            raise DataError(f"{self.root} holds {len(self.stored)} views per sample, fewer than the {len(self.views)} "
+                            f"slots {', '.join(self.views)}")
+        self.view_counts = view_counts
         self.augment = Augmenter(augment) if augment is not None and augment.enabled else None
         if self.augment is not None and augment.symmetries.p > 0:
             try:
@@ -69,19 +87,48 @@ class MultiViewDataset(Dataset):
             return array
         return cv2.resize(array, (size, size), interpolation=cv2.INTER_NEAREST if nearest else cv2.INTER_AREA)
 
-    def __getitem__(self, index: int) -> dict:
+    def _chosen(self) -> tuple[list[str], list[int]]:
+        """The dataset's views that fill the slots, and their indices among the views it holds."""
+        if self.draw == "named":
+            return list(self.views), [self.stored.index(v) if v in self.stored else -1 for v in self.views]
+        n = len(self.views)
+        index = torch.randperm(len(self.stored))[:n].tolist() if self.draw == "random" else list(range(n))
+        return [self.stored[i] for i in index], index
+
+    def _camera(self, sid: str, meta: dict, view: str, image: np.ndarray) -> Camera:
+        stored = meta.get("cameras", {}).get(view) if isinstance(meta.get("cameras"), dict) else None
+        if stored is not None:
+            camera = Camera.from_json(stored, f"sample {sid}: meta.json cameras.{view}")
+        elif view in VIEWS:
+            camera = view_camera(view, image.shape[1])
+        else:
+            raise DataError(f"sample {sid}: view {view!r} has no camera (meta.json has no cameras.{view}, and it is "
+                            f"not one of the conventions' five views)")
+        if (camera.width, camera.height) != (image.shape[1], image.shape[0]):
+            raise DataError(f"sample {sid}: meta.json's camera of view {view!r} is {camera.width}x{camera.height}, "
+                            f"its image {image.shape[1]}x{image.shape[0]}")
+        size = self.image_size
+        return camera if size is None else camera.resized(size, size)
+
+    def __getitem__(self, key: int | tuple[int, int]) -> dict:
+        index, count = key if isinstance(key, tuple) else (key, None)
         sid = self.ids[index]
-        sample = layout.read_sample(self.root, sid, self.views, load_points=self.load_points)
-        shapes = {sample.images[v].shape for v in self.views}
+        chosen, slots = self._chosen()
+        names = self.views
+        if count is not None:
+            chosen, slots, names = chosen[:count], slots[:count], names[:count]
+        sample = layout.read_sample(self.root, sid, chosen, load_points=self.load_points)
+        shapes = {sample.images[v].shape for v in chosen}
         if len(shapes) > 1 and self.image_size is None:
             raise DataError(f"sample {sid}: its views differ in size ({', '.join(map(str, sorted(shapes)))}); "
                             f"pass image_size= to resize them to one")
-        images = torch.from_numpy(np.stack([self._resize(sample.images[v], False) for v in self.views]))
+        cameras = cameras_tensor([self._camera(sid, sample.meta, v, sample.images[v]) for v in chosen])
+        images = torch.from_numpy(np.stack([self._resize(sample.images[v], False) for v in chosen]))
         images = images.permute(0, 3, 1, 2).contiguous()
-        masks = torch.from_numpy(np.stack([self._resize(sample.masks[v], True) > 127 for v in self.views]))
+        masks = torch.from_numpy(np.stack([self._resize(sample.masks[v], True) > 127 for v in chosen]))
         voxels, points = sample.voxels, sample.points
         if self.augment is not None:
-            images, masks, voxels, points = self.augment.turn(self.views, images, masks, voxels, points)
+            images, masks, voxels, points = self.augment.turn(names, images, masks, voxels, points)
             images, masks = self.augment(images, masks)
         return {
             "id": sid,
@@ -90,8 +137,10 @@ class MultiViewDataset(Dataset):
             "voxels": torch.from_numpy(voxels.astype(np.float32)),
             "points": torch.from_numpy(points),
             "kind": str(sample.meta.get("kind", "unknown")),
-            "views": self.views,
+            "views": tuple(names),
             "meta": sample.meta,
+            "cameras": cameras,
+            "renderings": torch.tensor(slots, dtype=torch.long),
         }
 
 

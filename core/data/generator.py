@@ -10,7 +10,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
@@ -20,12 +20,13 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
 from rich.text import Text
 
-from ..config.data import DataSpec
+from ..config.data import DataSpec, RigSpec
 from ..contracts.errors import PipelineError
 from . import layout
 from .points import sample_surface, surface_mesh
 from .pose import random_pose, rest_on_layer
-from .render import random_appearance, render_view
+from .render import random_appearance, render_camera, render_view
+from .rigs import rig_cameras
 from .shapes import random_shape
 from .split import stratified_split
 from .voxelize import voxelize
@@ -47,17 +48,22 @@ class Settings:
     pose: str
     points: int
     voxelizer: str
+    rig: RigSpec = field(default_factory=RigSpec)
 
     @classmethod
     def of(cls, spec: DataSpec) -> "Settings":
-        return cls(spec.seed, spec.resolution, spec.image_size, tuple(spec.views), tuple(spec.kinds),
-                   spec.pose, spec.points, spec.voxelizer)
+        # A rig renders its own views (all of them); the five views are rendered as data.views names them.
+        views = spec.rig.view_names() or tuple(spec.views)
+        return cls(spec.seed, spec.resolution, spec.image_size, views, tuple(spec.kinds),
+                   spec.pose, spec.points, spec.voxelizer, spec.rig)
 
     def to_json(self) -> dict:
-        return {"generator": GENERATOR, "version": GENERATOR_VERSION, "seed": self.seed,
-                "resolution": self.resolution, "image_size": self.image_size, "views": list(self.views),
-                "kinds": list(self.kinds), "pose": self.pose, "points": self.points,
-                "voxelizer": self.voxelizer}
+        out = {"generator": GENERATOR, "version": GENERATOR_VERSION, "seed": self.seed,
+               "resolution": self.resolution, "image_size": self.image_size, "views": list(self.views),
+               "kinds": list(self.kinds), "pose": self.pose, "points": self.points,
+               "voxelizer": self.voxelizer}
+        # The five views' samples stay byte-identical to those made before rigs existed.
+        return out if self.rig.type == "orthographic5" else {**out, "rig": self.rig.model_dump(mode="json")}
 
     def kind_of(self, index: int) -> str:
         return self.kinds[index % len(self.kinds)]
@@ -82,8 +88,12 @@ def generate_sample(settings: Settings, index: int) -> layout.Sample:
         pose = rest_on_layer(pose, mesh[0], settings.resolution)
     look = random_appearance(rng)
     images, masks = {}, {}
+    cameras = rig_cameras(settings, index)
     for view in settings.views:
-        images[view], masks[view] = render_view(shape, pose, look, view, settings.image_size, rng)
+        if cameras is None:
+            images[view], masks[view] = render_view(shape, pose, look, view, settings.image_size, rng)
+        else:
+            images[view], masks[view] = render_camera(shape, pose, look, cameras[view], rng)
     voxels = voxelize(settings.voxelizer, shape, pose, settings.resolution, mesh, rng)
     points = pose.to_world(sample_surface(shape, mesh, settings.points, rng)).astype(np.float32)
     meta = {
@@ -92,6 +102,8 @@ def generate_sample(settings: Settings, index: int) -> layout.Sample:
         "translation": _rounded(pose.translation), "background": look.background, **look.to_json(),
         "settings": settings.to_json(),
     }
+    if cameras is not None:
+        meta["cameras"] = {view: camera.to_json() for view, camera in cameras.items()}
     return layout.Sample(layout.sample_id(index), images, masks, voxels, points, meta)
 
 

@@ -19,12 +19,16 @@ DATASETS_DIR = Path("datasets")
 # Fields that say where, how fast, how augmented or by which source the data is read, not what the
 # synthetic samples hold. ``source`` is among them so that datasets generated before sources were
 # plugins keep their folder name.
-_NOT_CONTENT = {"root", "num_workers", "augment", "source"}
+_NOT_CONTENT = {"root", "num_workers", "augment", "source", "view_draw", "train_views"}
 
 
 def data_hash(data: DataSpec) -> str:
-    """The name of the folder that holds the samples ``data`` describes: a hash of what they hold."""
+    """The name of the folder that holds the samples ``data`` describes: a hash of what they hold.
+
+    The default rig (the five views) is left out, so datasets made before rigs existed keep their folder."""
     content = {k: v for k, v in data.model_dump(mode="json").items() if k not in _NOT_CONTENT}
+    if data.rig.type == "orthographic5":
+        del content["rig"]
     return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:12]
 
 

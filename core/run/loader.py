@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import Any, Iterator
 
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import BatchSampler, DataLoader, Dataset, Sampler
 
 from ..data.dataset import collate_views
 
@@ -46,8 +46,31 @@ def make_loader(dataset: Dataset, batch_size: int, workers: int, *, seed: int = 
         kw["sampler"] = EpochOrder(len(dataset), seed, epoch, start, rank, world)
         # Worker seeds (and so the augmentation) come from the same (seed, epoch) generator, one per process.
         kw["generator"] = epoch_generator(seed, epoch, rank)
+        counts = getattr(dataset, "view_counts", None)
+        if counts is not None:
+            first = start // (batch_size * world)  # the batch of the epoch this loader starts at
+            batches = BatchSampler(kw.pop("sampler"), batch_size, drop_last)
+            kw["batch_sampler"] = ViewCounts(batches, counts, epoch_generator(seed, epoch), first)
+            return DataLoader(dataset, num_workers=workers, collate_fn=collate_views, pin_memory=pin_memory, **kw)
     return DataLoader(dataset, batch_size=batch_size, num_workers=workers, collate_fn=collate_views,
                       drop_last=drop_last, pin_memory=pin_memory, **kw)
+
+
+class ViewCounts(Sampler[list]):
+    """Batches of ``(index, k)``: each batch takes k views, k drawn uniformly in ``[low, high]``
+    from ``(seed, epoch)`` per batch of the epoch, so a resumed epoch draws the very same k's."""
+
+    def __init__(self, batches: BatchSampler, counts: tuple[int, int], generator: torch.Generator, first: int = 0):
+        self.batches, self.first = batches, first
+        total = first + len(batches)
+        self.counts = torch.randint(counts[0], counts[1] + 1, (total,), generator=generator)[first:].tolist()
+
+    def __iter__(self) -> Iterator[list]:
+        for batch, k in zip(self.batches, self.counts):
+            yield [(i, k) for i in batch]
+
+    def __len__(self) -> int:
+        return len(self.batches)
 
 
 def to_device(batch: dict, device: torch.device) -> dict:

@@ -31,17 +31,9 @@ from recon.core import (
 class _ConventionsLayout(DatasetSource):
     """What the synthetic and folder sources share: a dataset in the layout of docs/conventions.md."""
 
-    def __init__(self, params: Params, data: DataSpec):
-        super().__init__(params, data)
-        others = [v for v in data.views if v not in VIEW_NAMES]
-        if others:
-            raise PipelineError(
-                f"data.views names {', '.join(others)}, but data.source '{self.name}' holds only the "
-                f"views of docs/conventions.md ({', '.join(VIEW_NAMES)}); a dataset's own views need its source"
-            )
-
     def open(self, root: Path, split: str, augment: bool = False, load_points: bool = False):
         data = self.data
+        draw = "named" if data.view_draw == "named" else "random" if augment else "first"
         return MultiViewDataset(
             root,
             split,
@@ -49,6 +41,8 @@ class _ConventionsLayout(DatasetSource):
             augment=data.augment if augment else None,
             image_size=data.image_size,
             load_points=load_points,
+            draw=draw,
+            view_counts=data.train_views if augment else None,
         )
 
     def check(self, root: Path) -> dict:
@@ -63,9 +57,15 @@ class _ConventionsLayout(DatasetSource):
             problems.append(
                 f"its grids are {manifest.get('resolution')}^3, the pipeline's data.resolution is {want.resolution}"
             )
-        missing = [v for v in want.views if v not in manifest.get("views", want.views)]
-        if missing:
-            problems.append(f"it has no {', '.join(missing)} view(s) (it has {', '.join(manifest['views'])})")
+        held = manifest.get("views", list(VIEW_NAMES))
+        if want.view_draw == "random":
+            if list(want.views) != held[: len(want.views)]:
+                problems.append(f"its views begin {', '.join(held[:len(want.views)])}; the pipeline's slots "
+                                f"({', '.join(want.views)}) are named after the first of them")
+        else:
+            missing = [v for v in want.views if v not in held]
+            if missing:
+                problems.append(f"it has no {', '.join(missing)} view(s) (it has {', '.join(held)})")
         if problems:
             raise DataError(
                 f"dataset {root} does not match the pipeline's data section: "
@@ -81,6 +81,15 @@ class SyntheticSource(_ConventionsLayout):
     name = "synthetic"
     summary = "shapes generated in recon's layout (docs/conventions.md) at data.root or datasets/<hash> (the default)"
     fix_hint = "Point --data at a dataset made with these settings, or leave --data out to generate one"
+
+    def __init__(self, params: Params, data: DataSpec):
+        super().__init__(params, data)
+        others = [v for v in data.views if v not in VIEW_NAMES]
+        if others and data.rig.type == "orthographic5":
+            raise PipelineError(
+                f"data.views names {', '.join(others)}, but the synthetic source's rig orthographic5 renders only "
+                f"the conventions' views ({', '.join(VIEW_NAMES)}); set data.rig (r2n2, sphere) for views of its own"
+            )
 
     def default_root(self) -> Path:
         # Two pipelines with the same data settings share one generated dataset; a change of any

@@ -1,0 +1,53 @@
+"""The generator's camera rigs: the cameras each sample is rendered through.
+
+- ``orthographic5``: the conventions' five views (their table; nothing is stored per sample).
+- ``r2n2``: perspective views drawn per sample as 3D-R2N2 drew its renderings: azimuth uniform in
+  [0, 360), elevation in [25, 30] degrees, distance ratio in [0.65, 0.95] (times R2N2_DISTANCE, the
+  cube's side being the grid's), Blender's default lens, the principal point at the image centre.
+- ``sphere``: N views spread evenly over a sphere around the cube (a Fibonacci lattice), looking at
+  its centre, the same for every sample.
+
+A sample's cameras come from their own random stream, ``(seed, index, RIG_STREAM)``, so adding a rig
+left the other draws (shape, pose, look, backgrounds) as they were.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+
+from ..contracts.cameras import R2N2_DISTANCE, Camera, pinhole, r2n2_camera
+
+RIG_STREAM = 1
+R2N2_AZIMUTH, R2N2_ELEVATION, R2N2_RATIO = (0.0, 360.0), (25.0, 30.0), (0.65, 0.95)
+
+
+def rig_cameras(settings, index: int) -> Optional[dict[str, Camera]]:
+    """Sample ``index``'s camera per view of ``settings`` (a generator's Settings), or None for the five views."""
+    rig, size = settings.rig, settings.image_size
+    if rig.type == "orthographic5":
+        return None
+    if rig.type == "r2n2":
+        rng = np.random.default_rng([settings.seed, index, RIG_STREAM])
+        cameras = []
+        for _ in settings.views:
+            azimuth, elevation = rng.uniform(*R2N2_AZIMUTH), rng.uniform(*R2N2_ELEVATION)
+            distance = rng.uniform(*R2N2_RATIO) * R2N2_DISTANCE
+            cameras.append(r2n2_camera(azimuth, elevation, distance, size, rig.focal))
+    else:
+        cameras = sphere_cameras(len(settings.views), rig.distance, rig.focal * size, size)
+    return dict(zip(settings.views, cameras))
+
+
+def sphere_cameras(n: int, distance: float, focal: float, size: int) -> list[Camera]:
+    """``n`` pinhole cameras on a Fibonacci lattice of the sphere of ``distance`` around the origin."""
+    cameras = []
+    golden = math.pi * (3.0 - math.sqrt(5.0))
+    for i in range(n):
+        z = 1.0 - 2.0 * (i + 0.5) / n
+        radius = math.sqrt(max(1.0 - z * z, 0.0))
+        direction = np.array([radius * math.cos(golden * i), radius * math.sin(golden * i), z])
+        cameras.append(pinhole(distance * direction, focal, size))  # |z| < 1: never looking along up
+    return cameras
