@@ -16,12 +16,14 @@ import statistics
 import tempfile
 import time
 from contextlib import nullcontext
-from typing import Any, Callable
+from dataclasses import dataclass
+from typing import Any, Callable, Optional
 
 import torch
 
 from ..config.loader import load_pipeline
 from ..contracts.errors import PipelineError
+from ..data.rigs import example_cameras
 from ..evaluation.evaluate import turns
 from ..model.builder import build_loss, build_model, build_postproc
 from ..model.inference import optimise_for_inference
@@ -42,13 +44,26 @@ def _scramble_batchnorm(module: torch.nn.Module) -> None:
                 bn.running_var.copy_(torch.rand(bn.num_features, generator=g) + 0.5)
 
 
+@dataclass(frozen=True)
+class Side:
+    """What a model reads beside the images of a random batch: the views' masks and cameras."""
+
+    masks: torch.Tensor
+    cameras: Optional[torch.Tensor]
+
+    def of(self, n: int) -> dict[str, Optional[torch.Tensor]]:
+        """The keyword arguments of the model for the first ``n`` samples."""
+        return {"masks": self.masks[:n], "cameras": None if self.cameras is None else self.cameras[:n]}
+
+
 def _inputs(spec, batch: int, device: torch.device):
     views, size = len(spec.data.views), spec.data.image_size
     g = torch.Generator().manual_seed(0)
     one = torch.randn(1, views, 3, size, size, generator=g)
     many = torch.randn(batch, views, 3, size, size, generator=g)
     masks = (torch.rand(batch, views, size, size, generator=g) > 0.5).float()
-    return one.to(device), many.to(device), masks.to(device)
+    cameras = example_cameras(spec.data, batch)
+    return one.to(device), many.to(device), Side(masks.to(device), None if cameras is None else cameras.to(device))
 
 
 def random_init(spec):
@@ -67,7 +82,7 @@ def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int
     model = build_model(spec).to(dev)
     dtype = torch.bfloat16 if bfloat16 else torch.float16 if float16 else None
     autocast = torch.autocast(dev.type, dtype=dtype) if dtype is not None else nullcontext()
-    one, many, masks = _inputs(spec, batch, dev)
+    one, many, side = _inputs(spec, batch, dev)
     out: dict[str, Any] = {
         "pipeline": spec.name,
         "device": str(dev),
@@ -79,20 +94,20 @@ def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int
         "autocast": str(dtype).replace("torch.", "") if dtype else None,
         "parameters": sum(p.numel() for p in model.parameters()),
     }
-    net, folds = _for_inference(model, many, tuple(spec.data.views), masks, optimise)
+    net, folds = _for_inference(model, many, tuple(spec.data.views), side, optimise)
     out.update({"optimised": optimise, **folds})
-    out.update(_bench_inference(spec, net, one, many, masks, autocast, repeats, dev, compile))
+    out.update(_bench_inference(spec, net, one, many, side, autocast, repeats, dev, compile))
     if against:
-        out.update(_bench_against(spec, net, against, one, many, masks, autocast, repeats, dev, optimise))
+        out.update(_bench_against(spec, net, against, one, many, side, autocast, repeats, dev, optimise))
     trainable = [p for p in model.parameters() if p.requires_grad]
     if train and trainable:
-        out.update(_bench_training(spec, model, many, masks, autocast, max(2, repeats // 2), dev))
+        out.update(_bench_training(spec, model, many, side, autocast, max(2, repeats // 2), dev))
     if data:
         out.update(_bench_data(spec, out.get("train_samples_s")))
     return out
 
 
-def _bench_inference(spec, net, one, many, masks, autocast, repeats, device, compile) -> dict[str, Any]:
+def _bench_inference(spec, net, one, many, side, autocast, repeats, device, compile) -> dict[str, Any]:
     views = tuple(spec.data.views)
     chain = build_postproc(spec)
     threshold = spec.eval.threshold if isinstance(spec.eval.threshold, float) else 0.5
@@ -102,20 +117,21 @@ def _bench_inference(spec, net, one, many, masks, autocast, repeats, device, com
         compiled = torch.compile(net)
         try:
             with torch.inference_mode():
-                compiled(one, views, masks=masks[:1])
+                compiled(one, views, **side.of(1))
             net, out["compile_s"] = compiled, time.perf_counter() - start
         except Exception as e:  # dynamo's errors have no common base; the figures then stay eager
             out["compile_error"] = f"{type(e).__name__}: {str(e).strip().splitlines()[0]}"
 
     def run_model(x):
-        return net(x, views, masks=masks[: len(x)])
+        return net(x, views, **side.of(len(x)))
 
     def run_encoder(x):
-        return net.encoder.encode(x, masks[: len(x)])
+        return net.encoder.encode(x, side.masks[: len(x)])
 
     def full(x):  # as evaluation and `recon reconstruct` run it, over the declared turns
-        batch = {"images": x, "masks": masks[: len(x)], "views": views}
-        probs, _ = probabilities(lambda b: net(b["images"], views, masks=b["masks"]), batch, spec.eval.symmetries)
+        batch = {"images": x, "views": views, **side.of(len(x))}
+        probs, _ = probabilities(lambda b: net(b["images"], views, masks=b["masks"], cameras=b["cameras"]), batch,
+                                 spec.eval.symmetries)
         return chain(probs.cpu().numpy(), threshold)
 
     with torch.inference_mode(), autocast, peak_memory(device) as peak:
@@ -142,7 +158,7 @@ def _bench_inference(spec, net, one, many, masks, autocast, repeats, device, com
     return out
 
 
-def _for_inference(model, images, views, masks, optimise: bool) -> tuple[torch.nn.Module, dict[str, Any]]:
+def _for_inference(model, images, views, side: Side, optimise: bool) -> tuple[torch.nn.Module, dict[str, Any]]:
     """The model as `recon reconstruct` runs it (``optimise``) or as trained, and what folding did."""
     model.eval()
     if not optimise:
@@ -150,7 +166,7 @@ def _for_inference(model, images, views, masks, optimise: bool) -> tuple[torch.n
     # A copy, so training is timed on the model as the trainer has it. Fresh statistics are
     # nearly an identity, which would hide a wrong fold: they are scrambled first.
     _scramble_batchnorm(model)
-    done = optimise_for_inference(model, images, views, masks=masks)
+    done = optimise_for_inference(model, images, views, **side.of(len(images)))
     return done.model, {
         "folded_batchnorms": done.folded,
         "fold_bn_max_abs_diff": done.max_abs_diff,
@@ -158,7 +174,7 @@ def _for_inference(model, images, views, masks, optimise: bool) -> tuple[torch.n
     }
 
 
-def _bench_against(spec, net, other: str, one, many, masks, autocast, repeats, device, optimise) -> dict[str, Any]:
+def _bench_against(spec, net, other: str, one, many, side, autocast, repeats, device, optimise) -> dict[str, Any]:
     """Another pipeline's model on the same images, timed beside this one's, each prepared alike."""
     views = tuple(spec.data.views)
     other_spec = random_init(load_pipeline(other, [f"data.image_size={spec.data.image_size}"]))
@@ -167,15 +183,15 @@ def _bench_against(spec, net, other: str, one, many, masks, autocast, repeats, d
             f"bench --against {other}: it takes the views {', '.join(other_spec.data.views)}, "
             f"{spec.name} takes {', '.join(views)}; the two must read the same images"
         )
-    rival, _ = _for_inference(build_model(other_spec).to(device), many, views, masks, optimise)
+    rival, _ = _for_inference(build_model(other_spec).to(device), many, views, side, optimise)
     with torch.inference_mode(), autocast:
-        mine = wall_seconds(lambda: net(one, views, masks=masks[:1]), repeats, device=device)
-        theirs = wall_seconds(lambda: rival(one, views, masks=masks[:1]), repeats, device=device)
+        mine = wall_seconds(lambda: net(one, views, **side.of(1)), repeats, device=device)
+        theirs = wall_seconds(lambda: rival(one, views, **side.of(1)), repeats, device=device)
         # The arithmetic of each, so a ratio of times can be read against the ratio of work:
         # counted on two samples, since the counter does not see the oneDNN call that a batch of
         # one takes in recon's Conv3d.
-        two, two_masks = torch.cat([one, one]), torch.cat([masks[:1], masks[:1]])
-        flops = [_flops(lambda m=m: m(two, views, masks=two_masks)) / 2 for m in (net, rival)]
+        two = torch.cat([one, one])
+        flops = [_flops(lambda m=m: m(two, views, **side.of(2))) / 2 for m in (net, rival)]
     return {
         "against": other_spec.name,
         "against_resolution": other_spec.data.resolution,
@@ -215,6 +231,7 @@ def training_step(
     masks=None,
     autocast=nullcontext(),
     device: torch.device = torch.device("cpu"),
+    cameras=None,
 ) -> tuple[Callable[[], None], torch.optim.Optimizer]:
     """One optimizer step as the trainer takes it (the pipeline's loss plus the fuser's own terms),
     on a fixed batch, and its optimizer."""
@@ -229,7 +246,7 @@ def training_step(
     def step():
         optimizer.zero_grad(set_to_none=True)
         with autocast:
-            out = model(images, views, masks=masks)
+            out = model(images, views, masks=masks, cameras=cameras)
             loss = loss_fn(out.logits, target) + sum(model.auxiliary_losses(out, target).values())
         loss.backward()
         optimizer.step()
@@ -257,15 +274,14 @@ def print_step_times(
         print(f"  {name}: {t * 1e3:.0f} ms, {t / times[base]:.2f}x {against}")
 
 
-def _bench_training(spec, model, images, masks, autocast, repeats, device) -> dict[str, Any]:
-    step, optimizer = training_step(
-        spec, model, images, random_target(spec, images.shape[0], device), masks, autocast, device
-    )
+def _bench_training(spec, model, images, side: Side, autocast, repeats, device) -> dict[str, Any]:
+    step, optimizer = training_step(spec, model, images, random_target(spec, images.shape[0], device), side.masks,
+                                    autocast, device, cameras=side.cameras)
 
     def encoder_step():
         model.zero_grad(set_to_none=True)
         with autocast:
-            feats = model.encoder.encode(images, masks)
+            feats = model.encoder.encode(images, side.masks)
         feats.float().mean().backward()
 
     with peak_memory(device) as peak:

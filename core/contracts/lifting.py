@@ -44,7 +44,7 @@ def table_view(cameras: torch.Tensor) -> Optional[str]:
     names, table = _table_vectors()
     flat = _normalised(cameras.detach().reshape(-1, CAMERA_DIM).double().cpu())
     for name, reference in zip(names, table.double()):
-        if torch.allclose(flat, reference.expand_as(flat), atol=1e-6):
+        if torch.allclose(flat, reference.expand_as(flat), rtol=0, atol=1e-6):
             return name
     return None
 

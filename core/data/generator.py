@@ -88,7 +88,7 @@ def generate_sample(settings: Settings, index: int) -> layout.Sample:
         pose = rest_on_layer(pose, mesh[0], settings.resolution)
     look = random_appearance(rng)
     images, masks = {}, {}
-    cameras = rig_cameras(settings, index)
+    cameras = rig_cameras(settings.rig, settings.views, settings.image_size, settings.seed, index)
     for view in settings.views:
         if cameras is None:
             images[view], masks[view] = render_view(shape, pose, look, view, settings.image_size, rng)

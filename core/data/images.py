@@ -20,6 +20,7 @@ from typing import Literal, Union
 import cv2
 import numpy as np
 
+from ..contracts.cameras import Camera
 from ..contracts.errors import DataError
 from ..contracts.images import IMAGENET_MEAN
 from .layout import PNG_END
@@ -150,6 +151,24 @@ def _border_colour(rgb: np.ndarray) -> np.ndarray:
     return np.median(border, axis=0).round().astype(np.uint8)
 
 
+def square_window(height: int, width: int, aspect: Aspect = "pad") -> tuple[int, int, int]:
+    """``(top, left, side)`` of the square :func:`fit_square` makes of an image: negative offsets
+    where it pads, positive where it crops."""
+    if aspect == "pad":
+        side = max(height, width)
+        return -((side - height) // 2), -((side - width) // 2), side
+    side = min(height, width)
+    return (height - side) // 2, (width - side) // 2, side
+
+
+def fit_camera(camera: Camera, height: int, width: int, size: int, aspect: Aspect = "pad") -> Camera:
+    """The camera of an image after :func:`fit_square`: the same square window, then the resize."""
+    if (camera.width, camera.height) != (width, height):
+        raise DataError(f"a camera of a {camera.width}x{camera.height} image was given for a {width}x{height} one")
+    top, left, side = square_window(height, width, aspect)
+    return camera.cropped(left, top, side, side).resized(size, size)
+
+
 def fit_square(image: LoadedImage, size: int, aspect: Aspect = "pad") -> LoadedImage:
     """Resize to ``size`` x ``size``, as training images are; a non-square image is first padded
     on its own border colour (so nothing of the object is lost: each view covers the whole cube)
@@ -158,15 +177,14 @@ def fit_square(image: LoadedImage, size: int, aspect: Aspect = "pad") -> LoadedI
     h, w = rgb.shape[:2]
     notes = list(image.notes)
     if h != w:
-        side = max(h, w) if aspect == "pad" else min(h, w)
+        top, left, side = square_window(h, w, aspect)
         if aspect == "pad":
             colour = _border_colour(rgb)
-            top, left = (side - h) // 2, (side - w) // 2
+            top, left = -top, -left
             rgb = cv2.copyMakeBorder(rgb, top, side - h - top, left, side - w - left, cv2.BORDER_CONSTANT,
                                      value=[int(c) for c in colour])
             notes.append(f"{w}x{h} padded to {side}x{side} on its border colour RGB {tuple(int(c) for c in colour)}")
         else:
-            top, left = (h - side) // 2, (w - side) // 2
             rgb = rgb[top:top + side, left:left + side]
             notes.append(f"{w}x{h} centre-cropped to {side}x{side}")
     if rgb.shape[0] != size:

@@ -17,28 +17,31 @@ import math
 from typing import Optional
 
 import numpy as np
+import torch
 
-from ..contracts.cameras import R2N2_DISTANCE, Camera, pinhole, r2n2_camera
+from ..config.data import DataSpec, RigSpec
+from ..contracts.cameras import R2N2_DISTANCE, Camera, cameras_tensor, pinhole, r2n2_camera
+from ..contracts.geometry import VIEWS
 
 RIG_STREAM = 1
 R2N2_AZIMUTH, R2N2_ELEVATION, R2N2_RATIO = (0.0, 360.0), (25.0, 30.0), (0.65, 0.95)
 
 
-def rig_cameras(settings, index: int) -> Optional[dict[str, Camera]]:
-    """Sample ``index``'s camera per view of ``settings`` (a generator's Settings), or None for the five views."""
-    rig, size = settings.rig, settings.image_size
+def rig_cameras(rig: RigSpec, views: tuple[str, ...], size: int, seed: int,
+                index: int) -> Optional[dict[str, Camera]]:
+    """Sample ``index``'s camera for each of the rig's ``views``, or None for the five views (their table)."""
     if rig.type == "orthographic5":
         return None
     if rig.type == "r2n2":
-        rng = np.random.default_rng([settings.seed, index, RIG_STREAM])
+        rng = np.random.default_rng([seed, index, RIG_STREAM])
         cameras = []
-        for _ in settings.views:
+        for _ in views:
             azimuth, elevation = rng.uniform(*R2N2_AZIMUTH), rng.uniform(*R2N2_ELEVATION)
             distance = rng.uniform(*R2N2_RATIO) * R2N2_DISTANCE
             cameras.append(r2n2_camera(azimuth, elevation, distance, size, rig.focal))
     else:
-        cameras = sphere_cameras(len(settings.views), rig.distance, rig.focal * size, size)
-    return dict(zip(settings.views, cameras))
+        cameras = sphere_cameras(len(views), rig.distance, rig.focal * size, size)
+    return dict(zip(views, cameras))
 
 
 def sphere_cameras(n: int, distance: float, focal: float, size: int) -> list[Camera]:
@@ -51,3 +54,15 @@ def sphere_cameras(n: int, distance: float, focal: float, size: int) -> list[Cam
         direction = np.array([radius * math.cos(golden * i), radius * math.sin(golden * i), z])
         cameras.append(pinhole(distance * direction, focal, size))  # |z| < 1: never looking along up
     return cameras
+
+
+def example_cameras(data: DataSpec, batch: int) -> Optional[torch.Tensor]:
+    """Cameras ``[B, V, CAMERA_DIM]`` for a pipeline's views where no dataset gives them (timing a
+    model on random images): none for the five views (their table), a rig's first sample's else;
+    views of a dataset's own (R2N2's) take the r2n2 rig's."""
+    if all(v in VIEWS for v in data.views):
+        return None
+    rig = data.rig if data.rig.type != "orthographic5" else RigSpec(type="r2n2", views=max(len(data.views), 1))
+    names = rig.view_names()
+    cameras = rig_cameras(rig, names, data.image_size, data.seed, 0)
+    return cameras_tensor([cameras[n] for n in names[: len(data.views)]])[None].expand(batch, -1, -1)

@@ -58,11 +58,12 @@ class Optimised:
 
 
 def optimise_for_inference(model: nn.Module, images: torch.Tensor, views: Sequence[str],
-                           masks: Optional[torch.Tensor] = None) -> Optimised:
+                           masks: Optional[torch.Tensor] = None, cameras: Optional[torch.Tensor] = None) -> Optimised:
     """An eval-mode copy of a Reconstructor with batch norms folded and channels-last weights.
 
-    ``images`` (``[B, V, 3, H, W]``, with ``masks`` for an encoder that reads silhouettes) is the
-    example the copy is checked on; the original keeps its weights (it is put in eval mode).
+    ``images`` (``[B, V, 3, H, W]``, with ``masks`` for an encoder that reads silhouettes and
+    ``cameras`` for views of no table) is the example the copy is checked on; the original keeps
+    its weights (it is put in eval mode).
     """
     views = tuple(views)
     original = model.eval()
@@ -71,8 +72,8 @@ def optimise_for_inference(model: nn.Module, images: torch.Tensor, views: Sequen
     if not folded:  # a layout change alone cannot change the output: no example forwards at start-up
         return Optimised(fast, 0, 0.0, False)
     with torch.inference_mode():
-        reference = original(images, views, masks=masks).logits.float()
-        diff = float((fast(images, views, masks=masks).logits.float() - reference).abs().max())
+        reference = original(images, views, masks=masks, cameras=cameras).logits.float()
+        diff = float((fast(images, views, masks=masks, cameras=cameras).logits.float() - reference).abs().max())
     if diff > TOLERANCE * (1.0 + float(reference.abs().max())):
         return Optimised(channels_last(copy.deepcopy(original)), 0, diff, True)
     return Optimised(fast, folded, diff, False)

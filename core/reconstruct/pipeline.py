@@ -18,11 +18,13 @@ from typing import Callable, Iterable, Iterator, Mapping, Optional, Sequence, Un
 import numpy as np
 import torch
 
+from ..contracts.cameras import Camera, cameras_tensor
 from ..contracts.errors import DataError, ShapeError
 from ..contracts.geometry import VIEW_NAMES
 from ..contracts.images import normalize
 from ..data import layout
-from ..data.images import Aspect, ImageSource, LoadedImage, fit_square, read_image
+from ..data.images import Aspect, ImageSource, LoadedImage, fit_camera, fit_square, read_image
+from ..data.rigs import example_cameras
 from ..model.builder import build_postproc
 from ..model.inference import optimise_for_inference
 from ..run.checkpoint import load_model, read_checkpoint
@@ -30,6 +32,8 @@ from ..run.predict import probabilities
 
 ViewSource = Union[ImageSource, LoadedImage]
 ViewsLike = Union[Mapping[str, ViewSource], Sequence[ViewSource]]
+CameraLike = Union[Camera, Mapping]  # a Camera, or its JSON form (docs/cameras.md)
+CamerasLike = Union[Mapping[str, CameraLike], Sequence[CameraLike]]
 
 
 @dataclass
@@ -41,6 +45,8 @@ class Prepared:
     images: dict[str, LoadedImage]  # uint8 RGB at the model's image size, with notes on what was done
     tensor: torch.Tensor  # [V, 3, H, W], ImageNet-normalised
     ignored: tuple[str, ...] = ()  # views given that the model cannot take
+    cameras: Optional[torch.Tensor] = None  # [V, CAMERA_DIM] for the images as resized; None: the views' table
+    given: dict[str, str] = field(default_factory=dict)  # view -> the name it was given under, where it differs
 
 
 @dataclass
@@ -55,6 +61,7 @@ class Reconstruction:
     threshold: float
     images: dict[str, LoadedImage] = field(repr=False, default_factory=dict)
     ignored: tuple[str, ...] = ()  # views given that the model cannot take (untrained, fixed-view fuser)
+    given: dict[str, str] = field(default_factory=dict)  # view -> the name it was given under, where it differs
 
     @property
     def notes(self) -> dict[str, list[str]]:
@@ -96,7 +103,9 @@ class ReconstructionPipeline:
         if optimise:
             g = torch.Generator().manual_seed(0)
             example = torch.randn(1, len(self.trained_views), 3, self.image_size, self.image_size, generator=g)
-            self.model = optimise_for_inference(model, example.to(self.device), self.trained_views).model
+            cameras = example_cameras(spec.data, 1)  # views of no table (a rig's) are checked through some
+            self.model = optimise_for_inference(model, example.to(self.device), self.trained_views,
+                                                cameras=None if cameras is None else cameras.to(self.device)).model
 
     @classmethod
     def from_checkpoint(cls, path: Union[str, Path], *, threshold: Optional[float] = None, aspect: Aspect = "pad",
@@ -124,8 +133,15 @@ class ReconstructionPipeline:
             )
         return dict(zip(self.trained_views, views))
 
-    def prepare(self, views: ViewsLike, name: str = "sample") -> Prepared:
-        """Read, check and preprocess one sample's views; the view set is checked against the fuser."""
+    def prepare(self, views: ViewsLike, name: str = "sample", cameras: Optional[CamerasLike] = None) -> Prepared:
+        """Read, check and preprocess one sample's views; the view set is checked against the fuser.
+
+        ``cameras``: each view's camera, for its image as given (a mapping by view name, or a list
+        in the views' order): then the views may be any, perspective or orthographic, for a model
+        whose fuser reads cameras (``lift``); without, the views are the conventions' named ones.
+        """
+        if cameras is not None:
+            return self._prepare_with_cameras(views, name, cameras)
         named = self.named_views(views, where=name)
         # A dataset folder holds all five views; a fixed-view fuser trained on fewer takes only its own.
         ignored = () if self.model.fuser.any_views else tuple(
@@ -151,13 +167,49 @@ class ReconstructionPipeline:
         tensor = normalize(torch.from_numpy(np.stack([images[v].rgb for v in order])).permute(0, 3, 1, 2))
         return Prepared(name, order, images, tensor, ignored)
 
+    def _prepare_with_cameras(self, views: ViewsLike, name: str, cameras: CamerasLike) -> Prepared:
+        if not self.model.fuser.uses_cameras:
+            raise ShapeError(f"{name}: cameras were given, but the model in {self.source} has fuser "
+                             f"{self.model.fuser.name!r}, which does not read them; its views are "
+                             f"{', '.join(self.trained_views)}, named as given")
+        given = list(views.items()) if isinstance(views, Mapping) else [(f"view {i}", v) for i, v in enumerate(views)]
+        if isinstance(cameras, Mapping):
+            missing = [v for v, _ in given if v not in cameras]
+            if missing or len(cameras) != len(given):
+                raise DataError(f"{name}: the cameras are named {', '.join(cameras)}, the views "
+                                f"{', '.join(v for v, _ in given)}; give one camera per view, by its name")
+            cams = [cameras[v] for v, _ in given]
+        else:
+            cams = list(cameras)
+            if len(cams) != len(given):
+                raise DataError(f"{name}: {len(given)} views and {len(cams)} cameras; give one camera per view")
+        if not self.model.fuser.any_views and len(given) != len(self.trained_views):
+            raise ShapeError(f"{name}: the model in {self.source} takes exactly {len(self.trained_views)} views")
+        # The fuser reads the views through their cameras, in any order and number: slots by position.
+        slots = tuple(f"view_{i:02d}" for i in range(len(given)))
+        images, fitted = {}, []
+        for slot, (label, src), camera in zip(slots, given, cams):
+            where = f"{name}: view {label!r}"
+            camera = camera if isinstance(camera, Camera) else Camera.from_json(camera, f"{where}: its camera")
+            if not isinstance(src, LoadedImage):
+                src = read_image(src, where if isinstance(src, (bytes, np.ndarray)) else None)
+            fitted.append(fit_camera(camera, *src.rgb.shape[:2], self.image_size, self.aspect))
+            images[slot] = fit_square(src, self.image_size, self.aspect)
+        tensor = normalize(torch.from_numpy(np.stack([images[v].rgb for v in slots])).permute(0, 3, 1, 2))
+        labels = dict(zip(slots, (label for label, _ in given)))
+        return Prepared(name, slots, images, tensor, (), cameras_tensor(fitted), labels)
+
     # The model -------------------------------------------------------------------------------
 
     @torch.inference_mode()
-    def run(self, tensor: torch.Tensor, views: Sequence[str]) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
-        """A batch ``[B, V, 3, H, W]`` to (probabilities, occupancy, weights ``[B, V]`` or None)."""
-        batch = {"images": tensor.to(self.device), "views": tuple(views)}
-        probs, out = probabilities(lambda b: self.model(b["images"], b["views"]), batch, self.spec.eval.symmetries)
+    def run(self, tensor: torch.Tensor, views: Sequence[str],
+            cameras: Optional[torch.Tensor] = None) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
+        """A batch ``[B, V, 3, H, W]`` (and its cameras ``[B, V, CAMERA_DIM]``) to (probabilities,
+        occupancy, weights ``[B, V]`` or None)."""
+        batch = {"images": tensor.to(self.device), "views": tuple(views),
+                 "cameras": None if cameras is None else cameras.to(self.device)}
+        probs, out = probabilities(lambda b: self.model(b["images"], b["views"], cameras=b["cameras"]), batch,
+                                   self.spec.eval.symmetries)
         probs = probs.cpu().numpy()
         occupancy = self.postproc(probs, self.threshold)
         weights = None if out.weights is None else out.weights.float().cpu().numpy()
@@ -165,17 +217,21 @@ class ReconstructionPipeline:
 
     def _reconstructions(self, batch: list[Prepared]) -> list[Reconstruction]:
         views = batch[0].views
-        probs, occupancy, weights = self.run(torch.stack([p.tensor for p in batch]), views)
+        cameras = None if batch[0].cameras is None else torch.stack([p.cameras for p in batch])
+        probs, occupancy, weights = self.run(torch.stack([p.tensor for p in batch]), views, cameras)
         out = []
         for i, p in enumerate(batch):
             # One number per view, also from fusers that weigh each voxel or channel ([B, V, ...]).
             w = None if weights is None else dict(zip(views, weights[i].reshape(len(views), -1).mean(1).tolist()))
-            out.append(Reconstruction(p.name, views, probs[i], occupancy[i], w, self.threshold, p.images, p.ignored))
+            out.append(Reconstruction(p.name, views, probs[i], occupancy[i], w, self.threshold, p.images, p.ignored,
+                                      p.given))
         return out
 
-    def reconstruct(self, views: ViewsLike, name: str = "sample") -> Reconstruction:
-        """One sample: views as a mapping name -> path/bytes/array, or a list in the trained order."""
-        return self._reconstructions([self.prepare(views, name)])[0]
+    def reconstruct(self, views: ViewsLike, name: str = "sample",
+                    cameras: Optional[CamerasLike] = None) -> Reconstruction:
+        """One sample: views as a mapping name -> path/bytes/array, or a list in the trained order;
+        with ``cameras`` (one per view), any views the model's fuser can read through them."""
+        return self._reconstructions([self.prepare(views, name, cameras)])[0]
 
     def reconstruct_many(self, samples: Iterable[tuple[str, ViewsLike]], batch_size: int = 8,
                          on_batch: Optional[Callable[[int], None]] = None) -> Iterator[Reconstruction]:
@@ -184,7 +240,8 @@ class ReconstructionPipeline:
         pending: list[Prepared] = []
         for name, views in samples:
             prepared = self.prepare(views, name)
-            if pending and (prepared.views != pending[0].views or len(pending) == batch_size):
+            if pending and (prepared.views != pending[0].views or len(pending) == batch_size
+                            or (prepared.cameras is None) != (pending[0].cameras is None)):
                 yield from self._flush(pending, on_batch)
                 pending = []
             pending.append(prepared)

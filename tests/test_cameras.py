@@ -1,0 +1,220 @@
+"""Cameras as data, and images and grids related through any of them (recon.core.contracts.cameras
+and .lifting): the five conventions views are five cameras with today's geometry exactly, a
+pinhole camera lands where hand computation says, and lifting through perspective cameras is the
+brute-force visual hull."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from recon.core import (
+    CAMERA_DIM,
+    BuildContext,
+    Camera,
+    DataError,
+    FeatureSpec,
+    build_stage,
+    cameras_tensor,
+    interval_through,
+    lift_through,
+    march,
+    pinhole,
+    table_cameras,
+    table_view,
+    view_camera,
+    visual_hull_through,
+)
+from recon.core.contracts.cameras import project
+from recon.core.contracts.geometry import (
+    VIEW_NAMES,
+    interval_volume,
+    lift,
+    project_mask,
+    ray_intervals,
+    visual_hull,
+    voxel_centres,
+    world_to_image,
+)
+from recon.core.contracts.lifting import voxel_projections
+
+from support import solid_ball
+
+R = 16
+
+
+@pytest.fixture
+def grid():
+    return np.random.default_rng(3).random((R, R, R)) > 0.6
+
+
+@pytest.mark.parametrize("view", VIEW_NAMES)
+def test_the_five_views_are_cameras_with_the_tables_geometry(grid, view):
+    camera = view_camera(view, R)
+    assert camera.orthographic and table_view(cameras_tensor([camera])) == view
+    points = voxel_centres(R).reshape(-1, 3)
+    uv, depth = camera.project(points)
+    u, v, d = world_to_image(points, view)  # [-1, 1] over the cube's extent
+    np.testing.assert_allclose(uv, np.stack([(u + 1) / 2 * R - 0.5, (v + 1) / 2 * R - 0.5], axis=-1), atol=1e-9)
+    np.testing.assert_allclose(depth, (d + 1) / 2, atol=1e-9)  # 0 at the camera's face of the cube
+    # The silhouette through the camera is the table's mask, pixel for pixel.
+    cols, rows = np.rint(uv[grid.reshape(-1)]).astype(int).T
+    seen = np.zeros((R, R), bool)
+    seen[rows, cols] = True
+    assert np.array_equal(seen, project_mask(grid, view))
+
+
+@pytest.mark.parametrize("view", VIEW_NAMES)
+def test_the_general_path_gives_the_axis_aligned_one_on_the_five_views(grid, view):
+    cameras = table_cameras([view], 32, 2)[:, 0]
+    maps = torch.randn(2, 3, 8, 8)
+    projections, depth = voxel_projections(cameras, R)
+    general = F.grid_sample(maps, projections, mode="bilinear", padding_mode="border", align_corners=False)
+    torch.testing.assert_close(general.unflatten(-1, (R, R)), lift(maps, view, R), atol=1e-6, rtol=0)
+    volume = torch.from_numpy(grid)[None].expand(2, -1, -1, -1)
+    for got, want in zip(march(volume, cameras, R, R), ray_intervals(volume, view)):
+        torch.testing.assert_close(got.float(), want.float(), atol=1e-6, rtol=0)
+    hit, near, far = (torch.rand(2, R, R), torch.rand(2, R, R) * 0.5, 0.5 + torch.rand(2, R, R) * 0.5)
+    # A camera a hair off the table's takes the general path, and gives the same soft interval
+    # (to what a thousandth of a pixel moves at the interval's slope of 64 a grid side).
+    nudged = cameras.clone()
+    nudged[:, 2] += 1e-3  # a thousandth of a pixel
+    assert table_view(nudged) is None
+    torch.testing.assert_close(interval_through(hit, near, far, nudged, R, 4.0),
+                               interval_volume(hit, near, far, view, 4.0), atol=1e-2, rtol=0)
+    torch.testing.assert_close(lift_through(maps, nudged, R), lift(maps, view, R), atol=1e-2, rtol=0)
+
+
+def test_a_pinhole_camera_projects_known_points_to_hand_computed_pixels():
+    # At (0, -2, 0) looking at the origin, up +z: columns along +x, rows down along -z, depth along +y.
+    camera = pinhole([0.0, -2.0, 0.0], focal=100.0, size=64)
+    np.testing.assert_allclose(camera.R, [[1, 0, 0], [0, 0, -1], [0, 1, 0]], atol=1e-12)
+    points = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.5, 0.25], [-0.2, -0.5, -0.3]])
+    uv, depth = camera.project(points)
+    # x_c = x, y_c = -z, z_c = y + 2; u = 100 x_c / z_c + 31.5, v = 100 y_c / z_c + 31.5
+    expected = [[31.5, 31.5], [31.5 + 25.0, 31.5], [31.5, 31.5 - 100 * 0.25 / 2.5], [31.5 - 100 * 0.2 / 1.5,
+                                                                                   31.5 + 100 * 0.3 / 1.5]]
+    np.testing.assert_allclose(uv, expected, atol=1e-9)
+    np.testing.assert_allclose(depth, [2.0, 2.0, 2.5, 1.5], atol=1e-12)
+    got, z = project(cameras_tensor([camera]), torch.from_numpy(points).float())  # the batch's way
+    np.testing.assert_allclose(got[0].numpy(), expected, atol=1e-4)
+    np.testing.assert_allclose(z[0].numpy(), [2.0, 2.0, 2.5, 1.5], atol=1e-5)
+
+
+def test_a_camera_survives_json_the_batch_vector_a_crop_and_a_resize():
+    camera = pinhole([1.1, -0.9, 0.8], focal=120.0, size=137)
+    again = Camera.from_json(camera.to_json())
+    back = Camera.from_vector(camera.vector())
+    points = np.random.default_rng(0).uniform(-0.5, 0.5, (20, 3))
+    for other in (again, back):
+        np.testing.assert_allclose(other.project(points)[0], camera.project(points)[0], atol=1e-3)
+    # A crop moves the principal point; a resize scales about the pixel centres' grid.
+    small = camera.cropped(4, 4, 128, 128).resized(64, 64)
+    np.testing.assert_allclose(small.project(points)[0], (camera.project(points)[0] - 4 + 0.5) / 2 - 0.5, atol=1e-9)
+    assert camera.vector().shape == (CAMERA_DIM,)
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda c: {**c, "R": [[1, 0, 0], [0, 1, 0], [0, 0, 2]]}, "R must be a rotation"),
+    (lambda c: {**c, "R": [[1, 0, 0], [0, 1, 0], [0, 0, -1]]}, "R must be a rotation"),
+    (lambda c: {**c, "t": [0, float("nan"), 0]}, "must be finite"),
+    (lambda c: {**c, "t": [0, 0, -5.0]}, "entirely outside"),  # the cube behind the camera
+    (lambda c: {**c, "K": [[100, 0, 5000], [0, 100, 31.5], [0, 0, 1]]}, "entirely outside"),
+    (lambda c: {**c, "K": [[-1, 0, 31.5], [0, 100, 31.5], [0, 0, 1]]}, "K must be"),
+    (lambda c: {**c, "model": "fisheye"}, "model must be pinhole or orthographic"),
+    (lambda c: {**c, "width": 0}, "width must be a whole number"),
+    (lambda c: {k: v for k, v in c.items() if k != "t"}, "missing t"),
+    (lambda c: {**c, "skew": 0}, "unknown key"),
+])
+def test_bad_cameras_are_refused_naming_the_view(change, message):
+    good = pinhole([0.0, -2.0, 0.0], focal=100.0, size=64).to_json()
+    with pytest.raises(DataError, match=f"cameras.left: .*{message}"):
+        Camera.from_json(change(good), "cameras.left")
+
+
+def random_cameras(n: int, size: int, seed: int = 0) -> list[Camera]:
+    rng = np.random.default_rng(seed)
+    cameras = []
+    for _ in range(n):
+        az, el = rng.uniform(0, 2 * math.pi), rng.uniform(0.1, 0.9)
+        d = rng.uniform(1.4, 2.2)
+        centre = d * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+        cameras.append(pinhole(centre, focal=rng.uniform(0.9, 1.3) * size, size=size))
+    return cameras
+
+
+def brute_force_hull(masks: np.ndarray, cameras: list[Camera], resolution: int) -> np.ndarray:
+    """Every voxel centre projected into every mask, read at the pixel it falls in."""
+    points = voxel_centres(resolution).reshape(-1, 3)
+    inside = np.ones(len(points), bool)
+    for mask, camera in zip(masks, cameras):
+        uv, _ = camera.project(points)
+        col = np.clip(np.floor(uv[:, 0] + 0.5).astype(int), 0, camera.width - 1)
+        row = np.clip(np.floor(uv[:, 1] + 0.5).astype(int), 0, camera.height - 1)
+        inside &= mask[row, col]
+    return inside.reshape((resolution,) * 3)
+
+
+def silhouettes(voxels: np.ndarray, cameras: list[Camera]) -> np.ndarray:
+    volume = torch.from_numpy(voxels)[None]
+    return np.stack([march(volume, cameras_tensor([c]), c.height, c.width)[0][0].numpy() for c in cameras])
+
+
+def test_lifting_the_true_masks_of_a_perspective_sample_is_the_brute_force_visual_hull():
+    ball = solid_ball(24)
+    cameras = random_cameras(5, 48)
+    masks = silhouettes(ball, cameras)
+    hull = visual_hull_through(torch.from_numpy(masks)[None], cameras_tensor(cameras)[None], 20)[0].numpy()
+    expected = brute_force_hull(masks, cameras, 20)
+    # grid_sample's nearest pixel and floor(u + 0.5) part only at exact half-pixel ties
+    assert (hull != expected).mean() < 1e-3 and hull.sum() > 0
+    # and the hull holds the object, but for voxels at its edge whose pixel's ray passes them by
+    assert (brute_force_hull(masks, cameras, 24) & ball).sum() / ball.sum() > 0.95
+
+
+@pytest.mark.parametrize("views", [1, 3, 24])
+def test_lift_serves_any_cameras_and_number_of_views_in_any_order(views):
+    cameras = cameras_tensor(random_cameras(views, 32, seed=views))[None].expand(2, -1, -1)
+    names = tuple(f"r2n2_{i:02d}" for i in range(views))
+    ctx = BuildContext(names, 32, 16, FeatureSpec("spatial", 6, (16, 16)))
+    params = {"resolution": 8, "fusion": ["min", "max", "mean", "variance"], "intervals": True}
+    fuser = build_stage("fuser", {"type": "lift", "params": params}, ctx)
+    features = torch.randn(2, views, 6, 16, 16)
+    out = fuser(features, names, cameras=cameras)
+    assert out.fused.shape == (2, fuser.out_spec.channels, 8, 8, 8)
+    order = torch.randperm(views)
+    turned = fuser(features[:, order], tuple(names[i] for i in order.tolist()), cameras=cameras[:, order])
+    torch.testing.assert_close(turned.fused, out.fused, atol=1e-5, rtol=1e-5)
+    losses = fuser.auxiliary_losses(out.aux, (torch.rand(2, 16, 16, 16) > 0.7).float())
+    assert all(torch.isfinite(v) for v in losses.values())
+
+
+def test_the_variance_of_the_views_is_their_pairs_mean_in_one_channel():
+    ctx = BuildContext(VIEW_NAMES, 32, 16, FeatureSpec("spatial", 4, (8, 8)))
+    features = torch.randn(1, 5, 4, 8, 8)
+    variance = build_stage("fuser", {"type": "lift", "params": {"resolution": 8, "fusion": ["variance"]}}, ctx)
+    pairs = build_stage("fuser", {"type": "lift", "params": {"resolution": 8, "fusion": ["pairs"]}}, ctx)
+    v = variance(features, VIEW_NAMES).fused
+    p = pairs(features, VIEW_NAMES).fused.mean(dim=1, keepdim=True)
+    torch.testing.assert_close(p, v * 2 * 5 / 4, atol=1e-5, rtol=1e-4)
+    assert variance.any_views and not pairs.any_views
+
+
+def test_views_without_a_table_camera_need_the_batchs_cameras():
+    ctx = BuildContext(("r2n2_00",), 32, 16, FeatureSpec("spatial", 4, (8, 8)))
+    fuser = build_stage("fuser", {"type": "lift", "params": {"resolution": 8}}, ctx)
+    with pytest.raises(Exception, match="r2n2_00 have no camera in the conventions' table"):
+        fuser(torch.randn(1, 1, 4, 8, 8), ("r2n2_00",))
+    with pytest.raises(Exception, match=r"cameras must be \[B, V, 19\]"):
+        fuser(torch.randn(1, 1, 4, 8, 8), ("r2n2_00",), cameras=torch.zeros(1, 2, CAMERA_DIM))
+
+
+def test_the_conventions_hull_through_cameras_is_the_tables():
+    grid = solid_ball(R)
+    masks = torch.from_numpy(np.stack([project_mask(grid, v) for v in VIEW_NAMES]))[None]
+    hull = visual_hull_through(masks, table_cameras(VIEW_NAMES, R, 1), R)[0].numpy()
+    assert np.array_equal(hull, visual_hull({v: project_mask(grid, v) for v in VIEW_NAMES}, R))
