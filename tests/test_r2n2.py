@@ -210,6 +210,30 @@ def test_train_one_step_and_evaluate_per_category(fixture_root, tmp_path):
     assert set(report["per_views"]) == {"1", "2", "3"}
 
 
+LIFT_TINY = [
+    "data.image_size=32", "data.source.params.views=3", "data.views=[r2n2_00, r2n2_01, r2n2_02]",
+    "data.train_views=[1, 3]", "data.num_workers=0",
+    "model.encoder.params={channels: [4, 8, 8], stride: 2, out_channels: 6, image: true, context: true}",
+    "model.fuser.params.resolution=16", "model.decoder.params={resolution: 32, channels: [4, 8], depth: 1}",
+    "train.epochs=1", "train.batch_size=2", "train.max_steps_per_epoch=2", "train.device=cpu", "train.amp=false",
+    "eval.batch_size=2", "eval.report_samples=1",
+]
+
+
+def test_recon_lift_shapenet_trains_through_the_renderings_cameras_and_evaluates_by_view_count(fixture_root,
+                                                                                               tmp_path):
+    from recon.core.engine.train import start
+    from recon.core.evaluation.evaluate import evaluate_checkpoint
+
+    root, _ = fixture_root
+    spec = load_pipeline("recon_lift_shapenet", [f"data.root={root}", *LIFT_TINY])
+    trainer = start(spec, ensure_dataset(spec, root, progress=False), tmp_path / "run", quiet=True)
+    result = trainer.fit()
+    assert result.epochs == 1 and np.isfinite(result.best_val_iou)
+    report = evaluate_checkpoint(result.run.best, quiet=True).report
+    assert set(report["per_kind"]) == {"cone", "pyramid"} and set(report["per_views"]) == {"1", "2", "3"}
+
+
 # Clear messages ---------------------------------------------------------------------------------
 
 def test_missing_dataset_says_what_to_put_where(tmp_path):

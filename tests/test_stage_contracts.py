@@ -5,7 +5,16 @@ import numpy as np
 import pytest
 import torch
 
-from recon.core import BuildContext, DatasetSource, FeatureSpec, build_stage, collate_views, get_registry, load_pipeline
+from recon.core import (
+    CAMERA_DIM,
+    BuildContext,
+    DatasetSource,
+    FeatureSpec,
+    build_stage,
+    collate_views,
+    get_registry,
+    load_pipeline,
+)
 from recon.core.contracts.features import PER_VIEW
 from recon.core.data.sources import build_source
 
@@ -186,3 +195,4 @@ def test_dataset_contract(entry, tmp_path):
         assert tuple(batch["views"]) == tuple(spec.data.views) and len(batch["kinds"]) == b
         assert batch["points"].ndim == 3 and batch["points"].shape[0] == b and batch["points"].shape[2] == 3
         assert ((batch["voxels"] == 0) | (batch["voxels"] == 1)).all()
+        assert batch["cameras"].shape == (b, v, CAMERA_DIM)  # every view travels with its camera

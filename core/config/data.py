@@ -158,8 +158,9 @@ class DataSpec(Strict):
         "named", description="named: each view is read by its name; random: the dataset holds more views than the "
         "model takes (a rig's, R2N2's 24): training draws them at random for the slots, evaluation takes the first")
     train_views: Optional[tuple[int, int]] = Field(
-        None, description="view_draw random: each training batch takes k views, k uniform in [low, high], so the "
-        "model serves any k from low to len(views); none: always len(views)")
+        None, description="each training batch takes the first k of its views (drawn at random: view_draw random, "
+        "or a source that draws them, as r2n2_shapenet), k uniform in [low, high], so the model serves any k from "
+        "low to len(views); none: always len(views)")
     kinds: list[str] = Field(default_factory=lambda: list(SHAPE_KINDS))
     pose: Literal["none", "yaw", "any"] = "any"
     points: int = Field(2048, ge=1)
@@ -185,9 +186,9 @@ class DataSpec(Strict):
                                  f"({', '.join(names[:3])}, ...): the slots the model takes")
         if self.train_views is not None:
             low, high = self.train_views
-            if self.view_draw != "random" or not 1 <= low <= high <= len(self.views):
-                raise ValueError(f"train_views needs view_draw: random and 1 <= low <= high <= {len(self.views)} "
-                                 f"(the number of views), got {list(self.train_views)}")
+            if not 1 <= low <= high <= len(self.views):
+                raise ValueError(f"train_views needs 1 <= low <= high <= {len(self.views)} (the number of views), "
+                                 f"got {list(self.train_views)}")
         return self
 
     @field_validator("kinds")

@@ -104,20 +104,24 @@ def check_sample(root: Path, sid: str, views, resolution: int | None, min_iou: f
                                                           f"{name} is {mask.shape[1]}x{mask.shape[0]}"))
                 continue
             iou = _iou(mask != 0, seen_through(voxels, camera))
+            # Compared at the image's pixels, where a coarse grid's blocky silhouette differs from
+            # the smooth mask in a band about a voxel wide: measured on the r2n2 rig, the lowest of
+            # 96 views scored 0.82 at 16^3 and 0.86 at 32^3, a wrong camera far less.
+            floor = min_iou - 1.5 / voxels.shape[0]
         elif v in VIEWS:
-            iou = _iou(resize_mask(mask, voxels.shape[0]), project_mask(voxels, v))
+            iou, floor = _iou(resize_mask(mask, voxels.shape[0]), project_mask(voxels, v)), min_iou
         else:
             problems.append(Problem(sid, layout.META, f"view {v!r} has no camera (no cameras.{v}, and it is not one "
                                                       "of the conventions' five views)"))
             continue
-        if iou < min_iou:
+        if iou < floor:
             problems.append(Problem(sid, name, f"disagrees with the projection of voxels.npy "
-                                               f"(IoU {iou:.3f} < {min_iou}): a wrong view, camera, axis or flip?"))
+                                               f"(IoU {iou:.3f} < {floor:.3g}): a wrong view, camera, axis or flip?"))
     return problems
 
 
 def seen_through(voxels: np.ndarray, camera: Camera) -> np.ndarray:
-    """The silhouette ``[H, W]`` (bool) of a grid seen through ``camera``: its rays that meet an occupied voxel."""
+    """The silhouette ``[H, W]`` (bool) of a grid seen through ``camera``: the rays that meet an occupied voxel."""
     volume = torch.from_numpy(np.ascontiguousarray(voxels, dtype=bool))[None]
     hit, _, _ = march(volume, cameras_tensor([camera]), camera.height, camera.width)
     return hit[0].numpy()

@@ -264,8 +264,11 @@ class R2N2Dataset(Dataset):
         image_size: int,
         resolution: int,
         augmenter: Optional[Augmenter],
+        view_counts: Optional[tuple[int, int]] = None,
     ):
         self.models = models
+        # Each training batch takes k views, k drawn per batch by the loader, which then asks for (index, k).
+        self.view_counts = view_counts
         self.n_views = views
         self.train = train
         self.params = params
@@ -300,9 +303,10 @@ class R2N2Dataset(Dataset):
         top, left, h, w = _crop_window(*shape, self.params.crop)
         return camera.cropped(left, top, w, h).resized(self.image_size, self.image_size)
 
-    def __getitem__(self, index: int) -> dict:
+    def __getitem__(self, key: int | tuple[int, int]) -> dict:
+        index, count = key if isinstance(key, tuple) else (key, self.n_views)
         model = self.models[index]
-        chosen = self._renderings(model)
+        chosen = self._renderings(model)[:count]
         low, high = self.params.background.train if self.train else self.params.background.eval
         colour = torch.randint(low, high + 1, (3,)).numpy().astype(np.uint8)
         grid, scale = self._voxels(model)
@@ -327,7 +331,7 @@ class R2N2Dataset(Dataset):
             "voxels": torch.from_numpy(grid.astype(np.float32)),
             "points": torch.zeros((0, 3)),
             "kind": model.taxonomy_name,
-            "views": self.views,
+            "views": self.views[:count],
             "meta": {
                 "taxonomy_id": model.taxonomy_id,
                 "taxonomy_name": model.taxonomy_name,
@@ -397,6 +401,7 @@ class R2N2Source(DatasetSource):
             image_size=self.data.image_size,
             resolution=self.data.resolution,
             augmenter=Augmenter(spec) if augment and spec.enabled else None,
+            view_counts=self.data.train_views if augment else None,
         )
 
 

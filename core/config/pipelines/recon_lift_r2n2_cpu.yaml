@@ -1,0 +1,29 @@
+# recon_lift_cpu on perspective views at any pose: the r2n2 rig's renderings (24 a sample, drawn
+# as 3D-R2N2 drew ShapeNet's), 32^3 grids as ShapeNetVox32. Each view's map is lifted through its
+# own camera, so one model serves 1 to 8 views in any order. The evidence: docs/experiments.md,
+# section recon_lift_r2n2_cpu.
+base: recon_lift_cpu
+description: The lifting design on R2N2-like perspective views (the r2n2 rig), 32^3, any 1-8 views, on two cores.
+data:
+  rig: {type: r2n2}
+  resolution: 32
+  image_size: 64
+  views: [r2n2_00, r2n2_01, r2n2_02, r2n2_03, r2n2_04, r2n2_05, r2n2_06, r2n2_07]
+  # Training fills the 8 slots with 8 of a sample's 24 views at random, and each batch takes the
+  # first k of them, k from 1 to 8, as Pix2Vox trains on R2N2; evaluation takes the first k.
+  view_draw: random
+  train_views: [1, 8]
+  augment:
+    symmetries: {p: 0.0}  # the turns of the cube map the five views onto themselves, not these
+model:
+  fuser:
+    type: lift
+    # variance: photo-consistency in one channel whatever the number of views (pairs need the
+    # same views in the same order); no opposite views among perspective cameras.
+    params: {resolution: 32, fusion: [min, max, mean, variance], pair_channels: 3, channels: 16, intervals: true,
+             exits: predicted}
+  decoder:
+    type: unet3d
+    params: {resolution: 32, channels: [8, 16, 32, 64], upsample: shuffle, depth: 2}
+eval:
+  symmetries: false
