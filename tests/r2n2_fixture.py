@@ -31,7 +31,7 @@ RENDERINGS = 24
 CATEGORIES = {"90000001": "cone", "90000002": "pyramid"}
 SPLIT_OF = ["train", "train", "val", "test"]  # per category, in model order
 GRID_SIDE = 0.9  # the binvox header's scale: the grid's side in the renderer's units
-DISTANCE = 1.85  # camera distance per unit of distance ratio, in those units
+DISTANCE = 1.8  # camera distance per unit of distance ratio, in those units
 FOCAL = 35.0 / 32.0 * SIZE  # pixels
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from recon.core import Camera, generate_dataset, load_pipeline
+from recon.core import R2N2_DISTANCE, Camera, generate_dataset, load_pipeline
 from recon.core.data import layout
 from recon.core.data.check import check_dataset
 from recon.core.data.rigs import R2N2_ELEVATION, R2N2_RATIO, sphere_cameras
@@ -52,7 +52,7 @@ def test_the_r2n2_rig_writes_each_views_camera_beside_its_images(r2n2_rig):
         distance = float(np.linalg.norm(centre))
         elevation = math.degrees(math.asin(centre[2] / distance))
         assert R2N2_ELEVATION[0] - 1e-6 <= elevation <= R2N2_ELEVATION[1] + 1e-6
-        assert R2N2_RATIO[0] * 1.85 - 1e-6 <= distance <= R2N2_RATIO[1] * 1.85 + 1e-6
+        assert R2N2_RATIO[0] * R2N2_DISTANCE - 1e-6 <= distance <= R2N2_RATIO[1] * R2N2_DISTANCE + 1e-6
         assert np.allclose(camera.project(np.zeros((1, 3)))[0], [[15.5, 15.5]])  # looking at the cube's centre
     assert json.loads((r2n2_rig / layout.MANIFEST).read_text())["views"] == views
 

@@ -262,7 +262,7 @@ def depth_ranges(cameras: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 # camera at R2N2_DISTANCE times the metadata's distance ratio, in units of the grid's side when the
 # 32^3 grid is centred on the origin with the side the binvox header's scale gives.
 R2N2_FOCAL = 35.0 / 32.0  # focal length / image width
-R2N2_DISTANCE = 1.85
+R2N2_DISTANCE = 1.8
 
 
 def r2n2_camera(azimuth: float, elevation: float, distance: float, size: int, focal: float = R2N2_FOCAL,

@@ -72,8 +72,9 @@ def optimise_for_inference(model: nn.Module, images: torch.Tensor, views: Sequen
     if not folded:  # a layout change alone cannot change the output: no example forwards at start-up
         return Optimised(fast, 0, 0.0, False)
     with torch.inference_mode():
-        reference = original(images, views, masks=masks, cameras=cameras).logits.float()
-        diff = float((fast(images, views, masks=masks, cameras=cameras).logits.float() - reference).abs().max())
+        extra = {} if cameras is None else {"cameras": cameras}
+        reference = original(images, views, masks=masks, **extra).logits.float()
+        diff = float((fast(images, views, masks=masks, **extra).logits.float() - reference).abs().max())
     if diff > TOLERANCE * (1.0 + float(reference.abs().max())):
         return Optimised(channels_last(copy.deepcopy(original)), 0, diff, True)
     return Optimised(fast, folded, diff, False)
