@@ -218,3 +218,73 @@ def test_the_conventions_hull_through_cameras_is_the_tables():
     masks = torch.from_numpy(np.stack([project_mask(grid, v) for v in VIEW_NAMES]))[None]
     hull = visual_hull_through(masks, table_cameras(VIEW_NAMES, R, 1), R)[0].numpy()
     assert np.array_equal(hull, visual_hull({v: project_mask(grid, v) for v in VIEW_NAMES}, R))
+
+
+# A user's photos and their cameras ------------------------------------------------------------
+
+LIFT_TINY = ["data.image_size=32", "data.resolution=16", "data.num_workers=0",
+             "model.encoder.params={channels: [4, 8], stride: 2, out_channels: 6, image: true, context: true}",
+             "model.fuser.params.resolution=8", "model.decoder.params={resolution: 16, channels: [4, 8], depth: 1}"]
+
+
+@pytest.fixture(scope="module")
+def lift_checkpoint(tmp_path_factory):
+    from recon.core import build_model, load_pipeline
+    from recon.core.run.checkpoint import save_checkpoint
+
+    torch.manual_seed(0)
+    spec = load_pipeline("recon_lift_r2n2_cpu", LIFT_TINY)
+    return save_checkpoint(tmp_path_factory.mktemp("ckpt") / "lift.pt", spec=spec, model=build_model(spec))
+
+
+def photos(tmp_path, n: int, size=(40, 30)):
+    import cv2
+
+    rng = np.random.default_rng(0)
+    files = []
+    for i in range(n):
+        path = tmp_path / f"photo{i}.png"
+        cv2.imwrite(str(path), rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8))
+        files.append(path)
+    return files
+
+
+def test_reconstruct_takes_any_views_through_their_cameras(lift_checkpoint, tmp_path):
+    from recon.core import ReconstructionPipeline
+
+    files = photos(tmp_path, 3)
+    cameras = [pinhole(c.centre, 30.0, 40).to_json() for c in random_cameras(3, 40, seed=1)]
+    for c in cameras:
+        c["height"], c["K"][1][2] = 30, 14.5  # the 40x30 photos
+    pipe = ReconstructionPipeline.from_checkpoint(lift_checkpoint)
+    rec = pipe.reconstruct({f.name: f for f in files}, cameras={f.name: c for f, c in zip(files, cameras)})
+    assert rec.occupancy.shape == (16, 16, 16) and rec.views == ("view_00", "view_01", "view_02")
+    assert rec.given == {"view_00": "photo0.png", "view_01": "photo1.png", "view_02": "photo2.png"}
+    # The same photos in another order, with their cameras, give the same grid: the fuser reads cameras, not slots.
+    again = pipe.reconstruct([files[2], files[0], files[1]], cameras=[cameras[2], cameras[0], cameras[1]])
+    np.testing.assert_allclose(again.probabilities, rec.probabilities, atol=1e-5)
+    with pytest.raises(DataError, match="give one camera per view"):
+        pipe.reconstruct(files[:2], cameras=cameras)
+    with pytest.raises(DataError, match="view 'photo0.png': its camera: R must be a rotation"):
+        stretched = {**cameras[0], "R": [[1, 0, 0], [0, 1, 0], [0, 0, 2]]}
+        pipe.reconstruct({files[0].name: files[0]}, cameras={files[0].name: stretched})
+
+
+def test_recon_reconstruct_reads_a_cameras_file(lift_checkpoint, tmp_path, capsys):
+    import json
+
+    from recon.core.cli import main
+
+    files = photos(tmp_path, 2, size=(32, 32))
+    cameras = {f.stem: c.to_json() for f, c in zip(files, random_cameras(2, 32, seed=2))}
+    (tmp_path / "cameras.json").write_text(json.dumps(cameras))
+    out = tmp_path / "out"
+    assert main(["reconstruct", "--checkpoint", str(lift_checkpoint), "--views", *map(str, files),
+                 "--cameras", str(tmp_path / "cameras.json"), "--out", str(out), "--format", "npy"]) == 0
+    assert np.load(out / "voxels.npy").shape == (16, 16, 16)
+    printed = capsys.readouterr().out
+    assert "view_00 photo0.png" in printed and "view_01 photo1.png" in printed
+    (tmp_path / "cameras.json").write_text(json.dumps({"photo0": cameras["photo0"]}))
+    assert main(["reconstruct", "--checkpoint", str(lift_checkpoint), "--views", *map(str, files),
+                 "--cameras", str(tmp_path / "cameras.json"), "--out", str(out)]) == 2
+    assert "has no camera for photo1.png" in capsys.readouterr().err

@@ -9,8 +9,9 @@ from pathlib import Path
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+from ..contracts.errors import DataError
 from ..reconstruct.export import FORMATS, parse_formats, write_outputs
-from ..reconstruct.pipeline import ReconstructionPipeline, samples_in, views_from_files
+from ..reconstruct.pipeline import ReconstructionPipeline, samples_in, views_from_files, views_with_cameras
 from ..run.device import pick_device
 from .common import console
 
@@ -23,7 +24,8 @@ def _describe(rec, out: Path, files) -> None:
     for view in rec.views:
         weight = "" if rec.weights is None else f"weight {rec.weights[view]:.3f}  "
         notes = "; ".join(rec.images[view].notes) or "used as given"
-        console.print(f"  {view:<6} {weight}[dim]{escape(notes)}[/dim]", highlight=False)
+        given = f"{rec.given[view]} " if view in rec.given else ""
+        console.print(f"  {view:<6} {escape(given)}{weight}[dim]{escape(notes)}[/dim]", highlight=False)
     if rec.ignored:
         console.print(
             f"  [yellow]ignored view(s) {', '.join(rec.ignored)}: the model's fuser takes only "
@@ -43,6 +45,13 @@ def _reconstruct(args: argparse.Namespace) -> int:
         f"threshold {pipe.threshold:g} ({pipe.threshold_source})[/dim]",
         highlight=False,
     )
+    if args.cameras is not None:
+        if not args.views:
+            raise DataError("--cameras gives the cameras of the images of --views; name the images with --views")
+        views, cameras = views_with_cameras(args.views, args.cameras)
+        rec = pipe.reconstruct(views, "sample", cameras=cameras)
+        _describe(rec, args.out, write_outputs(rec, args.out, formats, mesh=args.mesh))
+        return 0
     if args.views:
         samples = [("sample", views_from_files(args.views))]
     else:
@@ -67,6 +76,8 @@ def _reconstruct(args: argparse.Namespace) -> int:
 def register(subparsers) -> None:
     p = subparsers.add_parser("reconstruct", help="reconstruct a voxel grid from your own images of the views")
     p.add_argument("--checkpoint", required=True, type=Path, help="a checkpoint written by `recon train`")
+    p.add_argument("--cameras", type=Path, metavar="JSON", help="each image's camera, by its file name or stem "
+                   "(docs/cameras.md), for a model whose fuser reads cameras: then any views, at any pose")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument(
         "--views",

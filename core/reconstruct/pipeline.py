@@ -11,6 +11,7 @@ chain and the threshold chosen on validation, so a reconstruction is binarised e
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
@@ -282,6 +283,33 @@ def views_from_files(files: Sequence[Union[str, Path]]) -> Union[dict[str, Path]
             raise DataError(f"duplicate view name {view!r}: {named[view]} and {p}; give each view once")
         named[view] = p
     return named
+
+
+def views_with_cameras(files: Sequence[Union[str, Path]], cameras_file: Union[str, Path]
+                       ) -> tuple[dict[str, Path], dict[str, Mapping]]:
+    """Image files and a cameras.json naming each by its file name or stem (docs/cameras.md): the
+    views and their cameras, by file name."""
+    path = Path(cameras_file)
+    try:
+        raw = json.loads(path.read_text())
+    except OSError as e:
+        raise DataError(f"cannot read the cameras file {path}: {e.strerror or e}") from e
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DataError(f"{path} is not valid JSON: {e}") from e
+    if not isinstance(raw, dict):
+        raise DataError(f"{path} must map each image's file name to its camera (got a {type(raw).__name__})")
+    views = {Path(f).name: Path(f) for f in files}
+    cameras = {}
+    for name, image in views.items():
+        key = name if name in raw else image.stem if image.stem in raw else None
+        if key is None:
+            raise DataError(f"{path} has no camera for {name} (keys: {', '.join(raw) or 'none'}); "
+                            "name each image's camera by its file name or stem")
+        cameras[name] = raw[key]
+    unused = sorted(set(raw) - {n for n in views} - {v.stem for v in views.values()})
+    if unused:
+        raise DataError(f"{path} has cameras for {', '.join(unused)}, which are not among the images given")
+    return views, cameras
 
 
 def samples_in(root: Union[str, Path]) -> list[tuple[str, dict[str, Path]]]:
