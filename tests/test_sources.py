@@ -84,9 +84,10 @@ def test_folder_source_reads_an_existing_dataset_and_never_generates(tiny_data, 
         ensure_dataset(misfit, tiny_data)
 
 
-def test_layout_sources_refuse_a_datasets_own_views(tmp_path):
+def test_the_five_views_rig_refuses_views_of_its_own(tmp_path):
     spec = load_pipeline("enhanced_pix2vox_cpu", ["data.views=[front, r2n2_01]", "model.fuser.type=view_attention"])
-    with pytest.raises(PipelineError, match=r"data.views names r2n2_01, but data.source 'synthetic' holds only"):
+    with pytest.raises(PipelineError, match=r"data.views names r2n2_01, but the synthetic source's rig orthographic5 "
+                                            r"renders only the conventions' views .* set data.rig"):
         ensure_dataset(spec, tmp_path)
     assert not any(tmp_path.iterdir())  # refused before generating anything
 
