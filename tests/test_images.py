@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from recon.core import DataError
-from recon.core.data import images
+from recon.core.data import images, layout
 from recon.core.data.images import ALPHA_BACKGROUND, fit_square, read_image
 
 from support import png_claiming
@@ -138,3 +138,19 @@ def test_the_pixel_limit_is_a_parameter(tmp_path):
     path = write(tmp_path / "front.png", np.zeros((100, 100), np.uint8))
     with pytest.raises(DataError, match="10,000 pixels, over the limit of 9,999"):
         read_image(path, max_pixels=9_999)
+
+
+def test_case_11_a_png_with_bytes_after_its_end_is_read_whole(tmp_path):
+    noise = np.random.default_rng(0).integers(0, 255, (16, 16, 3), dtype=np.uint8)
+    whole = write(tmp_path / "whole.png", noise).read_bytes()
+    path = tmp_path / "front.png"
+    path.write_bytes(whole + b"metadata a tool appended after IEND")
+    rgb = noise[..., ::-1]  # cv2 wrote the array as BGR
+    np.testing.assert_array_equal(read_image(path).rgb, rgb)
+    root = tmp_path / "data"
+    (root / layout.SAMPLES / "000000").mkdir(parents=True)
+    (root / layout.SAMPLES / "000000" / "front.png").write_bytes(path.read_bytes())
+    np.testing.assert_array_equal(layout.read_png(root, "000000", "front.png", colour=True), rgb)
+    path.write_bytes(whole[:-2])  # the end chunk's checksum cut short
+    with pytest.raises(DataError, match=f"{path} is truncated"):
+        read_image(path)

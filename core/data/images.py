@@ -22,7 +22,7 @@ import numpy as np
 
 from ..contracts.errors import DataError
 from ..contracts.images import IMAGENET_MEAN
-from .layout import PNG_END
+from .layout import PNG_SIGNATURE, png_is_whole
 
 # 64 megapixels: beyond any camera a person would photograph an object with, and a 3-channel
 # 16-bit decode of it still fits in 400 MB.
@@ -37,7 +37,6 @@ Aspect = Literal["pad", "crop"]
 ImageSource = Union[str, Path, bytes, np.ndarray]
 
 JPEG_SOI, JPEG_EOI = b"\xff\xd8", b"\xff\xd9"
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 @dataclass
@@ -76,7 +75,7 @@ def _check_before_decoding(data: bytes, where: str, max_pixels: int) -> None:
 def _is_truncated(data: bytes) -> bool:
     # Decoders fill a truncated PNG's or JPEG's missing rows silently; their end markers tell.
     if data.startswith(PNG_SIGNATURE):
-        return not data.endswith(PNG_END)
+        return not png_is_whole(data)
     if data.startswith(JPEG_SOI):
         return JPEG_EOI not in data[-64:]  # some writers pad after the end marker
     return False

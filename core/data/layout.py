@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,7 +25,7 @@ VOXELS = "voxels.npy"
 POINTS = "pointcloud.npy"
 META = "meta.json"
 TMP_PREFIX = ".tmp-"
-PNG_END = b"IEND\xaeB`\x82"  # the last 8 bytes of every complete PNG
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def sample_id(index: int) -> str:
@@ -114,6 +115,20 @@ def _missing(path: Path, sid: str, what: str) -> DataError:
     return DataError(f"sample {sid}: {path} is missing; expected {what}")
 
 
+def png_is_whole(data: bytes) -> bool:
+    """Whether a PNG's chunks run whole up to its IEND chunk. libpng fills a truncated file's
+    missing rows silently, so decoding alone does not tell; bytes after IEND are allowed, as in
+    every PNG reader (some tools append metadata there)."""
+    offset = len(PNG_SIGNATURE)
+    while offset + 8 <= len(data):
+        (length,) = struct.unpack_from(">I", data, offset)
+        kind = data[offset + 4:offset + 8]
+        offset += 12 + length  # length, type, data, CRC
+        if kind == b"IEND":
+            return offset <= len(data)
+    return False
+
+
 def read_png(root: Path, sid: str, name: str, colour: bool) -> np.ndarray:
     """An image (RGB ``[H, W, 3]``) or a mask (``[H, W]``) as uint8."""
     path = _where(root, sid, name)
@@ -123,8 +138,7 @@ def read_png(root: Path, sid: str, name: str, colour: bool) -> np.ndarray:
     except FileNotFoundError as e:
         raise _missing(path, sid, what) from e
     array = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR if colour else cv2.IMREAD_GRAYSCALE)
-    # libpng fills a truncated file's missing rows silently; the end marker tells.
-    if array is None or (data[:8] == b"\x89PNG\r\n\x1a\n" and not data.endswith(PNG_END)):
+    if array is None or (data.startswith(PNG_SIGNATURE) and not png_is_whole(data)):
         raise DataError(f"sample {sid}: {path} is truncated or not an image ({len(data)} bytes); expected {what}")
     return cv2.cvtColor(array, cv2.COLOR_BGR2RGB) if colour else array
 
