@@ -1,20 +1,25 @@
 """The local web page: on 127.0.0.1 with an ephemeral port, every request bounded by a timeout."""
 
+import contextlib
 import http.client
 import json
 import re
+import socket
 import threading
+import time
 import urllib.error
 import urllib.request
 import uuid
 
 import pytest
 
+from recon.core.cli import main
 from recon.core.contracts.geometry import VIEW_NAMES
 from recon.core.data import layout
+from recon.core.reconstruct import serve
 from recon.core.reconstruct.export import OUTPUT_FILES
 from recon.core.reconstruct.pipeline import ReconstructionPipeline
-from recon.core.reconstruct.serve import MAX_BODY_BYTES, make_server
+from recon.core.reconstruct.serve import MARKER, MAX_BODY_BYTES, MAX_PARTS, MAX_THREADS, MAX_UPLOADS, make_server
 
 from support import make_checkpoint, make_dataset, png_claiming
 
@@ -29,17 +34,37 @@ def views(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    ckpt = make_checkpoint(tmp_path_factory.mktemp("serve-ckpt") / "fixed.pt")
-    srv = make_server(
-        ReconstructionPipeline.from_checkpoint(ckpt), "127.0.0.1", 0, tmp_path_factory.mktemp("serve-out")
-    )
+def ckpt(tmp_path_factory):
+    return make_checkpoint(tmp_path_factory.mktemp("serve-ckpt") / "fixed.pt")
+
+
+@pytest.fixture(scope="module")
+def pipeline(ckpt):
+    return ReconstructionPipeline.from_checkpoint(ckpt)
+
+
+@contextlib.contextmanager
+def serving(pipeline, out_dir, log=None):
+    srv = make_server(pipeline, "127.0.0.1", 0, out_dir, log=log)
     thread = threading.Thread(target=srv.serve_forever, daemon=True)
     thread.start()
-    yield srv
-    srv.shutdown()
-    srv.server_close()
-    thread.join(TIMEOUT)
+    try:
+        yield srv
+    finally:
+        srv.shutdown()
+        srv.server_close()
+        thread.join(TIMEOUT)
+
+
+@pytest.fixture(scope="module")
+def log():
+    return []
+
+
+@pytest.fixture(scope="module")
+def server(pipeline, tmp_path_factory, log):
+    with serving(pipeline, tmp_path_factory.mktemp("serve-out"), log.append) as srv:
+        yield srv
 
 
 def multipart(files: list[tuple[str, str, bytes]]) -> tuple[bytes, str]:
@@ -157,5 +182,125 @@ def test_everything_written_stays_in_the_output_folder_under_fixed_names(server,
     for path in server.out_dir.rglob("*"):
         rel = path.relative_to(server.out_dir).parts
         assert re.fullmatch("[0-9a-f]{32}", rel[0])
-        assert len(rel) == 1 or (len(rel) == 2 and rel[1] in OUTPUT_FILES)
+        assert len(rel) == 1 or (len(rel) == 2 and rel[1] in OUTPUT_FILES | {MARKER})
     assert not list(server.out_dir.parent.rglob("escape.png"))
+
+
+# The page and the log ---------------------------------------------------------------------------
+
+
+def test_the_page_links_every_output_shows_thumbnails_and_says_which_file_became_which_view(server, views):
+    status, page = get(server, "/")
+    assert all(f'id="thumb-{v}"'.encode() in page for v in VIEW_NAMES)
+    assert b"URL.createObjectURL" in page and b"Object.entries(data.files)" in page
+    status, result = post(server, named(views, front=("my front.png", views["front"])))
+    assert status == 200, result
+    assert set(result["files"]) == OUTPUT_FILES  # every format: npy, binvox, obj, ply, stl, the page, the JSON
+    assert result["inputs"] == {**{v: f"{v}.png" for v in VIEW_NAMES}, "front": "my front.png"}
+    for url in result["files"].values():
+        assert get(server, url)[0] == 200
+
+
+def test_each_request_is_logged_in_one_line(server, views, log):
+    get(server, "/")
+    post(server, named(views))
+    get(server, "/nothing-here")
+    line = re.compile(r"^127\.0\.0\.1 (GET|POST) (\S+) (\d{3}) (\d+) (\d+\.\d{3})s$")
+    parsed = [line.match(entry) for entry in log[-3:]]
+    assert all(parsed), log[-3:]
+    assert [(m[1], m[2], m[3]) for m in parsed] == [("GET", "/", "200"), ("POST", "/reconstruct", "200"),
+                                                    ("GET", "/nothing-here", "404")]
+    assert int(parsed[0][4]) == len(get(server, "/")[1])
+
+
+# Case 1: the server deletes only its own result folders ----------------------------------------
+
+
+def test_case_1_serve_prunes_only_its_own_folders(pipeline, views, tmp_path, monkeypatch):
+    monkeypatch.setattr(serve, "KEEP_RESULTS", 2)
+    out = tmp_path / "userfolder"
+    mine = [out / f"project_{i:02d}" for i in range(1, 41)] + [out / ("a" * 32)]  # a name like a result's too
+    for folder in mine:
+        folder.mkdir(parents=True)
+        (folder / "notes.txt").write_text("the user's")
+    ids = []
+    with serving(pipeline, out) as srv:
+        for _ in range(4):
+            status, result = post(srv, named(views))
+            assert status == 200, result
+            ids.append(result["id"])
+    assert all((folder / "notes.txt").read_text() == "the user's" for folder in mine)
+    results = sorted(p.name for p in out.iterdir() if (p / MARKER).is_file())
+    assert results == sorted(ids[-2:])  # the two newest of its own, and nothing else deleted
+
+
+# Case 5: a port or output folder the server cannot use ------------------------------------------
+
+
+@pytest.mark.parametrize("port", ["99999", "-1"])
+def test_case_5_a_port_out_of_range_is_refused_naming_it(ckpt, port, capsys):
+    assert main(["serve", "--checkpoint", str(ckpt), "--port", port]) == 2
+    assert f"--port {port} is not a port: choose one from 1 to 65535" in capsys.readouterr().err
+
+
+def test_case_5_a_port_in_use_is_refused_naming_it(ckpt, capsys):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert main(["serve", "--checkpoint", str(ckpt), "--port", str(port)]) == 2
+    assert f"cannot listen on 127.0.0.1:{port}: port {port} is in use" in capsys.readouterr().err
+
+
+def test_case_5_an_output_folder_that_is_a_file_is_refused(ckpt, tmp_path, capsys):
+    file = tmp_path / "file"
+    file.write_text("x")
+    assert main(["serve", "--checkpoint", str(ckpt), "--port", "0", "--out", str(file / "out")]) == 2
+    assert f"--out {file / 'out'} lies under {file}, which is a file" in capsys.readouterr().err
+
+
+# Case 6: bounds on what a request may cost -------------------------------------------------------
+
+
+def test_case_6_too_many_parts_are_refused_before_they_are_parsed(server, views):
+    parts = [("front", "front.png", views["front"])] + [("x", "", b"")] * 2000
+    code, result = post(server, parts)
+    assert code == 413 and f"the upload has 2,001 parts, over the limit of {MAX_PARTS}" in result["error"], result
+
+
+def test_case_6_uploads_beyond_the_limit_at_once_are_answered_429(server, views):
+    for _ in range(MAX_UPLOADS):  # the uploads in progress, as two visitors' would hold them
+        assert server.uploads.acquire(timeout=TIMEOUT)
+    try:
+        body, content_type = multipart(named(views))
+        request = urllib.request.Request(server.url + "reconstruct", data=body,
+                                         headers={"Content-Type": content_type})
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.urlopen(request, timeout=TIMEOUT)
+        assert refused.value.code == 429 and refused.value.headers["Retry-After"] == "5"
+        assert f"busy with {MAX_UPLOADS} uploads" in json.loads(refused.value.read())["error"]
+    finally:
+        for _ in range(MAX_UPLOADS):
+            server.uploads.release()
+    assert post(server, named(views))[0] == 200
+
+
+def test_case_6_connection_threads_are_bounded_and_the_server_answers_after(server):
+    before = threading.active_count()
+    idle = [socket.create_connection(server.server_address[:2], timeout=TIMEOUT) for _ in range(MAX_THREADS + 8)]
+    time.sleep(1.0)  # time for the server to take what it will
+    assert threading.active_count() - before <= MAX_THREADS
+    for conn in idle:
+        conn.close()
+    status, page = get(server, "/")
+    assert status == 200 and b"drop images here" in page
+
+
+def test_case_13c_a_client_sending_a_body_over_the_limit_reads_the_413(server):
+    host, port = server.server_address[:2]
+    body = b"x" * (MAX_BODY_BYTES + 1024 * 1024)
+    conn = http.client.HTTPConnection(host, port, timeout=TIMEOUT)
+    conn.request("POST", "/reconstruct", body=body, headers={"Content-Type": "multipart/form-data; boundary=x"})
+    response = conn.getresponse()  # the whole body was sent first: no broken pipe, no reset
+    assert response.status == 413 and "over the limit of" in json.loads(response.read())["error"]
+    conn.close()

@@ -9,8 +9,8 @@ from pathlib import Path
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from ..reconstruct.export import FORMATS, parse_formats, write_outputs
-from ..reconstruct.pipeline import ReconstructionPipeline, samples_in, views_from_files
+from ..reconstruct.export import FORMATS, check_output_folder, parse_formats, write_outputs
+from ..reconstruct.pipeline import ReconstructionPipeline, check_threshold, samples_in, views_from_files
 from ..run.device import pick_device
 from .common import console
 
@@ -23,7 +23,9 @@ def _describe(rec, out: Path, files) -> None:
     for view in rec.views:
         weight = "" if rec.weights is None else f"weight {rec.weights[view]:.3f}  "
         notes = "; ".join(rec.images[view].notes) or "used as given"
-        console.print(f"  {view:<6} {weight}[dim]{escape(notes)}[/dim]", highlight=False)
+        console.print(
+            f"  {view:<6} <- {escape(rec.images[view].where)}  {weight}[dim]{escape(notes)}[/dim]", highlight=False
+        )
     if rec.ignored:
         console.print(
             f"  [yellow]ignored view(s) {', '.join(rec.ignored)}: the model's fuser takes only "
@@ -34,6 +36,9 @@ def _describe(rec, out: Path, files) -> None:
 
 def _reconstruct(args: argparse.Namespace) -> int:
     formats = parse_formats(args.format)
+    check_output_folder(args.out)
+    if args.threshold is not None:
+        check_threshold(args.threshold, "--threshold")
     pipe = ReconstructionPipeline.from_checkpoint(
         args.checkpoint, threshold=args.threshold, aspect=args.aspect, device=pick_device(args.device)
     )

@@ -16,13 +16,14 @@ from __future__ import annotations
 import base64
 import html
 import json
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal, Sequence
 
 import cv2
 import numpy as np
 
-from ..contracts.errors import DataError
+from ..contracts.errors import DataError, ReconError
 from ..outputs.binvox import write_binvox
 from ..outputs.mesh import export_mesh, exposed_faces_mesh, marching_cubes_mesh
 from ..outputs.viewer import voxel_figure, write_html
@@ -41,6 +42,25 @@ OUTPUT_FILES: frozenset[str] = frozenset(
     {"voxels.npy", "probabilities.npy", "model.binvox", HTML_FILE, WEIGHTS_FILE, SUMMARY_FILE}
     | {f"model.{ext}" for ext in MESH_FORMATS}
 )
+
+
+class OutputFolderError(ReconError):
+    """An output folder recon cannot write into."""
+
+
+def check_output_folder(folder: Path, option: str = "--out") -> Path:
+    """``folder`` if it is, or can be made, a writable folder: checked before any work is done,
+    and nothing is created."""
+    folder = Path(folder)
+    existing = next(p for p in (folder, *folder.parents) if p.exists())
+    if not existing.is_dir():
+        where = "is a file" if existing == folder else f"lies under {existing}, which is a file"
+        raise OutputFolderError(f"{option} {folder} {where}; expected a folder (made when missing)")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise OutputFolderError(
+            f"{option} {folder}: {existing} is not writable by this user; choose a folder you can write to"
+        )
+    return folder
 
 
 def parse_formats(text: str) -> tuple[str, ...]:

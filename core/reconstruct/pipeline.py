@@ -18,7 +18,7 @@ from typing import Callable, Iterable, Iterator, Mapping, Optional, Sequence, Un
 import numpy as np
 import torch
 
-from ..contracts.errors import DataError, ShapeError
+from ..contracts.errors import CheckpointError, DataError, PipelineError, ShapeError
 from ..contracts.geometry import VIEW_NAMES
 from ..contracts.images import normalize
 from ..data import layout
@@ -76,6 +76,27 @@ def declared_threshold(spec, payload: Mapping) -> tuple[float, str]:
     return 0.5, "the default (the checkpoint stores no threshold chosen on validation)"
 
 
+def check_threshold(value: float, where: str) -> float:
+    """``value`` if it is a threshold a voxel can be judged by: a number in (0, 1) (NaN is none)."""
+    if not 0.0 < value < 1.0:
+        raise PipelineError(
+            f"{where}: threshold {value} is not a number in (0, 1); a voxel is occupied where p >= threshold, "
+            "so 0 would fill the grid, 1 or more (or nan) empty it; 0.5 is the usual choice"
+        )
+    return value
+
+
+def check_finite_weights(model: torch.nn.Module, source: str) -> None:
+    """Refuse a model whose weights hold NaN or infinities: it would reconstruct every grid empty."""
+    bad = [name for name, t in model.state_dict().items() if t.is_floating_point() and not torch.isfinite(t).all()]
+    if bad:
+        raise CheckpointError(
+            f"the model in {source} has NaN or infinite values in {len(bad)} weight tensor(s) (first: {bad[0]}), "
+            "so every reconstruction would come out empty; the training that wrote it diverged: use an earlier "
+            "checkpoint, or train again with a lower train.lr"
+        )
+
+
 class ReconstructionPipeline:
     """Images of an object's views to a voxel grid, with the checkpoint's own preprocessing and post-processing."""
 
@@ -86,6 +107,8 @@ class ReconstructionPipeline:
                 f"the model in {source} has encoder {model.encoder.name!r}, which reads the views' silhouettes; "
                 "reconstruction from images alone needs an encoder that reads images only"
             )
+        check_finite_weights(model, source)
+        threshold = check_threshold(threshold, f"{source} ({threshold_source})")
         self.spec, self.threshold, self.aspect, self.source = spec, threshold, aspect, source
         self.threshold_source = threshold_source
         self.postproc = build_postproc(spec)
@@ -116,6 +139,15 @@ class ReconstructionPipeline:
                 raise DataError(f"{where}: unknown view {unknown[0]!r}; known views: {', '.join(VIEW_NAMES)}")
             return dict(views)
         views = list(views)
+        misplaced = [(i, v) for i, v in enumerate(views[: len(self.trained_views)])
+                     if _named_view(v) not in (None, self.trained_views[i])]
+        if misplaced:
+            i, source = misplaced[0]
+            raise DataError(
+                f"{where}: {Path(source).name} names the {_named_view(source)} view but is given in place {i + 1}, "
+                f"the {self.trained_views[i]} view's; give a mapping view -> image, or the images in the "
+                f"order {', '.join(self.trained_views)}"
+            )
         if len(views) != len(self.trained_views):
             raise DataError(
                 f"{where}: {len(views)} images given in order, but the model was trained on "
@@ -213,14 +245,32 @@ def views_in_folder(folder: Path) -> dict[str, Path]:
     return found
 
 
+def _named_view(source) -> Optional[str]:
+    """The view a file's name gives (``front.png``, ``Top.JPG``), or None (bytes, arrays, other names)."""
+    if not isinstance(source, (str, Path)):
+        return None
+    view = Path(source).stem.lower()
+    return view if view in VIEW_NAMES else None
+
+
 def views_from_files(files: Sequence[Union[str, Path]]) -> Union[dict[str, Path], list[Path]]:
-    """Files named by view (``front.*``, ...) as a mapping; otherwise a list, to be taken in the trained order."""
+    """Files named by view (``front.*``, ...) as a mapping; files none of which is named by view
+    as a list, to be taken in the trained order. Some named and some not is refused: the named
+    ones would silently land on another view."""
     paths = [Path(f) for f in files]
-    if not all(p.stem.lower() in VIEW_NAMES for p in paths):
+    unnamed = [p for p in paths if _named_view(p) is None]
+    if unnamed and len(unnamed) < len(paths):
+        named = [p for p in paths if _named_view(p) is not None]
+        raise DataError(
+            f"--views mixes files named by view ({', '.join(p.name for p in named)}) with others "
+            f"({', '.join(p.name for p in unnamed)}); name every file by its view ({', '.join(VIEW_NAMES)}, any "
+            "image extension) or none of them, to have them taken in the model's order"
+        )
+    if unnamed:
         return paths
     named: dict[str, Path] = {}
     for p in paths:
-        view = p.stem.lower()
+        view = _named_view(p)
         if view in named:
             raise DataError(f"duplicate view name {view!r}: {named[view]} and {p}; give each view once")
         named[view] = p
