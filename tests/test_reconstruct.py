@@ -2,7 +2,9 @@
 fewer views work where the fuser allows, and bad input is refused naming the file."""
 
 import json
+import os
 import pathlib
+import re
 import shutil
 from pathlib import Path
 
@@ -324,7 +326,7 @@ class _Exploit:
         return (pathlib.Path.touch, (self.marker,))
 
 
-def test_a_pickle_that_runs_code_is_refused_and_not_executed(tmp_path, capsys):
+def test_a_pickle_that_runs_code_is_refused_and_not_executed(dataset, tmp_path, capsys):
     marker = tmp_path / "pwned"
     evil = tmp_path / "evil.pt"
     torch.save({"format": "recon-checkpoint", "version": 1, "payload": _Exploit(marker)}, evil)
@@ -332,8 +334,78 @@ def test_a_pickle_that_runs_code_is_refused_and_not_executed(tmp_path, capsys):
         ReconstructionPipeline.from_checkpoint(evil)
     assert not marker.exists()
     out = tmp_path / "out"
-    assert main(["reconstruct", "--checkpoint", str(evil), "--views-dir", str(tmp_path), "--out", str(out)]) == 2
+    assert main(["reconstruct", "--checkpoint", str(evil), "--views-dir", str(dataset), "--out", str(out)]) == 2
     assert "not a recon checkpoint" in capsys.readouterr().err
     assert not marker.exists() and not out.exists()
     torch.load(evil, weights_only=False)  # the exploit is real: an unsafe load would have run it
     assert marker.exists()
+
+
+# What the command line refuses before the model runs --------------------------------------------
+
+
+def reconstruct_cli(ckpt, views, out, *extra) -> int:
+    return main(["reconstruct", "--checkpoint", str(ckpt), "--views", *map(str, views), "--out", str(out), *extra])
+
+
+def test_case_9_named_and_unnamed_files_mixed_are_refused(fixed_ckpt, pipe, dataset, tmp_path, capsys):
+    folder = five_views(dataset, tmp_path)
+    for i, v in enumerate(("left", "right", "back")):
+        (folder / f"{v}.png").rename(folder / f"{'bcd'[i]}.png")
+    mixed = [folder / "top.png", folder / "b.png", folder / "c.png", folder / "d.png", folder / "front.png"]
+    assert reconstruct_cli(fixed_ckpt, mixed, tmp_path / "out") == 2
+    err = capsys.readouterr().err
+    assert "--views mixes files named by view (top.png, front.png) with others (b.png, c.png, d.png)" in err
+    with pytest.raises(DataError, match="top.png names the top view but is given in place 1, the front view's"):
+        pipe.reconstruct(mixed)
+
+
+def test_case_9_the_output_says_which_file_became_which_view(fixed_ckpt, dataset, tmp_path, capsys):
+    files = []
+    for i, v in enumerate(VIEW_NAMES):
+        files.append(shutil.copy(sample_dir(dataset) / f"{v}.png", tmp_path / f"img{i}.png"))
+    assert reconstruct_cli(fixed_ckpt, files, tmp_path / "out") == 0
+    out = capsys.readouterr().out
+    for view, file in zip(VIEW_NAMES, files):
+        assert re.search(rf"{view} +<- {re.escape(str(file))}", out), out
+
+
+@pytest.mark.parametrize("where", ["file", "under a file"])
+def test_case_5_an_output_folder_that_cannot_be_one_is_refused_before_the_model_runs(
+        fixed_ckpt, dataset, tmp_path, capsys, where):
+    file = tmp_path / "taken"
+    file.write_text("the user's")
+    out = file if where == "file" else file / "out"
+    assert reconstruct_cli(fixed_ckpt, [sample_dir(dataset) / f"{v}.png" for v in VIEW_NAMES], out) == 2
+    captured = capsys.readouterr()
+    said = "is a file" if where == "file" else f"lies under {file}, which is a file"
+    assert f"--out {out} {said}; expected a folder" in captured.err
+    assert "model from" not in captured.out and file.read_text() == "the user's"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into any folder, so none is unwritable to it")
+def test_case_5_an_output_folder_that_is_not_writable_is_refused(fixed_ckpt, dataset, tmp_path, capsys):
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    assert reconstruct_cli(fixed_ckpt, [sample_dir(dataset) / f"{v}.png" for v in VIEW_NAMES], locked / "out") == 2
+    assert f"{locked} is not writable" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("threshold", ["nan", "1.5", "-3", "0", "1"])
+def test_case_8_a_threshold_outside_0_1_is_refused(fixed_ckpt, dataset, tmp_path, capsys, threshold):
+    views = [sample_dir(dataset) / f"{v}.png" for v in VIEW_NAMES]
+    assert reconstruct_cli(fixed_ckpt, views, tmp_path / "out", "--threshold", threshold) == 2
+    assert f"--threshold: threshold {float(threshold)} is not a number in (0, 1)" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_case_12_a_model_with_nan_weights_is_refused_not_reconstructed_empty(dataset, tmp_path, capsys):
+    spec = load_pipeline("enhanced_pix2vox_cpu", UNTRAINED)
+    model = build_model(spec)
+    with torch.no_grad():
+        next(model.decoder.parameters()).fill_(float("nan"))
+    ckpt = save_checkpoint(tmp_path / "diverged.pt", spec=spec, model=model)
+    assert reconstruct_cli(ckpt, [sample_dir(dataset) / f"{v}.png" for v in VIEW_NAMES], tmp_path / "out") == 2
+    err = capsys.readouterr().err
+    assert f"the model in {ckpt} has NaN or infinite values in 1 weight tensor(s) (first: decoder." in err
+    assert not (tmp_path / "out").exists()

@@ -24,7 +24,8 @@ def _describe(rec, out: Path, files) -> None:
         weight = "" if rec.weights is None else f"weight {rec.weights[view]:.3f}  "
         notes = "; ".join(rec.images[view].notes) or "used as given"
         console.print(
-            f"  {view:<6} <- {escape(rec.images[view].where)}  {weight}[dim]{escape(notes)}[/dim]", highlight=False
+            f"  {view:<6} <- {escape(rec.images[view].where)}  {weight}[dim]{escape(notes)}[/dim]",
+            highlight=False, soft_wrap=True,  # a path broken over two lines could not be copied
         )
     if rec.ignored:
         console.print(
@@ -39,6 +40,7 @@ def _reconstruct(args: argparse.Namespace) -> int:
     check_output_folder(args.out)
     if args.threshold is not None:
         check_threshold(args.threshold, "--threshold")
+    samples = [("sample", views_from_files(args.views))] if args.views else samples_in(args.views_dir)
     pipe = ReconstructionPipeline.from_checkpoint(
         args.checkpoint, threshold=args.threshold, aspect=args.aspect, device=pick_device(args.device)
     )
@@ -48,10 +50,6 @@ def _reconstruct(args: argparse.Namespace) -> int:
         f"threshold {pipe.threshold:g} ({pipe.threshold_source})[/dim]",
         highlight=False,
     )
-    if args.views:
-        samples = [("sample", views_from_files(args.views))]
-    else:
-        samples = samples_in(args.views_dir)
     single = len(samples) == 1
     columns = (TextColumn("reconstructing"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     index = {}
