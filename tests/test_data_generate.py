@@ -11,7 +11,7 @@ import pytest
 from scipy import ndimage
 
 from recon.core.config.data import SHAPE_KINDS, DataSpec
-from recon.core.contracts.errors import PipelineError
+from recon.core.contracts.errors import DataError, PipelineError
 from recon.core.contracts.geometry import (
     VIEW_NAMES,
     project_mask,
@@ -145,8 +145,11 @@ def test_rerun_keeps_complete_samples_and_redoes_partial_ones(tmp_path):
     generate_dataset(root, **TINY, workers=0, progress=False)
     assert _files(root) == before
     assert keep.stat().st_mtime_ns == stamp  # complete samples are not rewritten
-    # other settings make other samples: nothing is kept
-    generate_dataset(root, **{**TINY, "image_size": 48}, workers=0, progress=False)
+    # other settings make other samples: refused, then replaced when asked
+    with pytest.raises(DataError, match="holds a dataset of other settings: image_size 32, where you asked for "
+                                        "image_size 48. To replace it, add --overwrite"):
+        generate_dataset(root, **{**TINY, "image_size": 48}, workers=0, progress=False)
+    generate_dataset(root, **{**TINY, "image_size": 48}, workers=0, progress=False, overwrite=True)
     assert layout.read_png(root, "000001", "front.png", True).shape == (48, 48, 3)
 
 

@@ -8,20 +8,65 @@ from pathlib import Path
 from rich.markup import escape
 from rich.table import Table
 
-from ..config.data import SHAPE_KINDS
-from ..contracts.errors import DataError
-from .common import console
+from ..config.data import SHAPE_KINDS, DataSpec
+from ..contracts.errors import DataError, PipelineError
+from ..contracts.geometry import VIEW_NAMES
+from .common import add_set_arg, console
+
+# The flags that set one field of the data section each: (flag, field).
+SETTING_FLAGS = (
+    ("--samples", "samples"), ("--seed", "seed"), ("--resolution", "resolution"), ("--image-size", "image_size"),
+    ("--views", "views"), ("--kinds", "kinds"), ("--pose", "pose"), ("--points", "points"),
+    ("--voxelizer", "voxelizer"), ("--split", "split"),
+)
+
+
+def _flag_settings(args: argparse.Namespace) -> dict:
+    given = {field: getattr(args, field) for _, field in SETTING_FLAGS if getattr(args, field) is not None}
+    if "split" in given:
+        given["split"] = dict(zip(("train", "val", "test"), given["split"]))
+    return given
+
+
+def _pipeline_data(args: argparse.Namespace, given: dict) -> tuple[DataSpec, Path]:
+    """The data section of ``--pipeline`` (with ``--set``), and where ``recon run`` looks for its dataset."""
+    from ..config.loader import load_pipeline
+    from ..run.datasets import dataset_root
+
+    if given:
+        flags = [flag for flag, field in SETTING_FLAGS if field in given]
+        raise PipelineError(
+            f"--pipeline takes the dataset's settings from the pipeline's data section, so {', '.join(flags)} "
+            f"would make another dataset than it expects; drop them, or give them as --set "
+            f"data.{next(iter(given))}=VALUE (and the same --set to `recon run`)"
+        )
+    spec = load_pipeline(args.pipeline, args.overrides)
+    if spec.data.source.type != "synthetic":
+        raise PipelineError(
+            f"{args.pipeline}: data.source is {spec.data.source.type!r}, whose data recon does not generate; "
+            "`recon data generate --pipeline` makes the datasets of pipelines with data.source.type synthetic"
+        )
+    return spec.data, dataset_root(spec)
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from ..data.generator import generate_dataset
+    from ..data.generator import generate_dataset, resolve_spec
 
-    overrides = {"samples": args.samples, "seed": args.seed, "resolution": args.resolution,
-                 "image_size": args.image_size, "pose": args.pose, "voxelizer": args.voxelizer}
-    if args.kinds:
-        overrides["kinds"] = args.kinds
-    root = generate_dataset(args.out, workers=args.workers, progress=True, **overrides)
+    given = _flag_settings(args)
+    if args.pipeline:
+        data, default_root = _pipeline_data(args, given)
+    elif args.overrides:
+        raise PipelineError("--set changes a pipeline's data section: give the pipeline with --pipeline P")
+    elif args.out is None:
+        raise PipelineError("--out DIR is needed (or --pipeline P, to generate where `recon run --pipeline P` reads)")
+    else:
+        data, default_root = resolve_spec(None, given), None
+    root = generate_dataset(args.out or default_root, data, workers=args.workers, progress=True,
+                            overwrite=args.overwrite)
     console.print(f"dataset in [bold]{escape(str(root))}[/bold]")
+    if args.pipeline:
+        data_arg = "" if args.out is None else f" --data {root}"
+        console.print(f"`recon run --pipeline {args.pipeline}{data_arg}` reads it", highlight=False, markup=False)
     return 0
 
 
@@ -46,32 +91,62 @@ def _show(args: argparse.Namespace) -> int:
     if not (Path(args.dir) / "samples" / sid).is_dir():
         raise DataError(f"{args.dir}: there is no sample {sid} (no folder samples/{sid}/)")
     out = show_sample(args.dir, sid, args.out)
-    console.print(f"wrote [bold]{escape(str(out))}[/bold]")
+    console.print(f"wrote [bold]{escape(str(out))}[/bold] (open it in a browser)")
     return 0
 
 
 def register(subparsers) -> None:
     data = subparsers.add_parser("data", help="generate, check and show multi-view datasets")
     sub = data.add_subparsers(dest="data_command", required=True, metavar="{generate,check,show}")
+    defaults = DataSpec()
 
-    p = sub.add_parser("generate", help="generate (or complete) the synthetic dataset")
-    p.add_argument("--out", required=True, type=Path, help="dataset folder")
-    p.add_argument("--samples", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--resolution", type=int, default=64, help="voxel grid side: 16, 32, 64 or 128")
-    p.add_argument("--image-size", type=int, default=224, help="view side in pixels")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: one per CPU core)")
-    p.add_argument("--kinds", nargs="+", metavar="KIND", help=f"a subset of: {', '.join(SHAPE_KINDS)}")
-    p.add_argument("--pose", choices=("none", "yaw", "any"), default="any")
-    p.add_argument("--voxelizer", choices=("exact", "paper"), default="exact")
+    p = sub.add_parser(
+        "generate", help="generate (or complete) the synthetic dataset",
+        description="Generate the synthetic dataset into --out, or complete one cut short. A folder holding "
+                    "anything but recon's own dataset of the same settings is refused; --overwrite replaces a "
+                    "recon dataset of other settings, deleting only the files recon wrote.",
+    )
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="dataset folder (with --pipeline, default: where `recon run --pipeline P` reads its data)")
+    p.add_argument("--pipeline", metavar="P",
+                   help="make exactly the dataset pipeline P expects (its data section), instead of the flags below")
+    add_set_arg(p)
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a recon dataset of other settings in --out (only the files recon wrote are deleted)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="processes generating at once (default: one per CPU core; 0: in this process)")
+    settings = p.add_argument_group("the dataset's settings (without --pipeline)")
+    settings.add_argument("--samples", type=int, metavar="N",
+                          help=f"number of samples (default: {defaults.samples})")
+    settings.add_argument("--seed", type=int, metavar="S",
+                          help=f"sample i depends only on (seed, i) (default: {defaults.seed})")
+    settings.add_argument("--resolution", type=int, metavar="R",
+                          help=f"voxel grid side: 16, 32, 64 or 128 (default: {defaults.resolution})")
+    settings.add_argument("--image-size", type=int, metavar="PX",
+                          help=f"view side in pixels (default: {defaults.image_size})")
+    settings.add_argument("--views", nargs="+", metavar="VIEW",
+                          help=f"the views rendered, a subset of: {', '.join(VIEW_NAMES)} (default: all)")
+    settings.add_argument("--kinds", nargs="+", metavar="KIND",
+                          help=f"shape kinds, a subset of: {', '.join(SHAPE_KINDS)} (default: all)")
+    settings.add_argument("--pose", choices=("none", "yaw", "any"),
+                          help=f"none: upright; yaw: turned about z; any: any rotation (default: {defaults.pose})")
+    settings.add_argument("--points", type=int, metavar="N",
+                          help=f"surface points per sample (default: {defaults.points})")
+    settings.add_argument("--voxelizer", choices=("exact", "paper"),
+                          help="exact: a voxel is occupied when its centre is inside the shape; paper: the seed "
+                               f"paper's surface points, filled and smoothed (default: {defaults.voxelizer})")
+    settings.add_argument("--split", nargs=3, type=float, metavar=("TRAIN", "VAL", "TEST"),
+                          help="shares of the train, val and test splits (default: "
+                               f"{defaults.split.train} {defaults.split.val} {defaults.split.test})")
     p.set_defaults(func=_generate)
 
-    p = sub.add_parser("check", help="validate a dataset folder and list what is wrong")
-    p.add_argument("dir", type=Path)
+    p = sub.add_parser("check", help="validate a dataset folder and list what is wrong (exit 1 if anything is)")
+    p.add_argument("dir", type=Path, help="the dataset folder (manifest.json, samples/<id>/)")
     p.set_defaults(func=_check)
 
-    p = sub.add_parser("show", help="write an HTML page of one sample")
-    p.add_argument("dir", type=Path)
+    p = sub.add_parser("show", help="write an HTML page of one sample (views, masks, voxels in 3D)")
+    p.add_argument("dir", type=Path, help="the dataset folder")
     p.add_argument("id", help="sample id, e.g. 000012 or 12")
-    p.add_argument("--out", type=Path, default=None, help="the page (default: DIR/show-ID.html)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="the page to write (default: a new file in the system's temporary folder, never the dataset)")
     p.set_defaults(func=_show)

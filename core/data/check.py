@@ -41,7 +41,7 @@ def _check_manifest(root: Path) -> tuple[dict, list[Problem]]:
     if not isinstance(splits, dict):
         problems.append(Problem(None, layout.MANIFEST, "no 'split' object {train: [ids], val: [ids], test: [ids]}"))
         return manifest, problems
-    present = set(layout.sample_ids(root))
+    present = layout.sample_ids(root)
     seen: dict[str, str] = {}
     for name in SPLITS:
         if name not in splits:
@@ -53,7 +53,36 @@ def _check_manifest(root: Path) -> tuple[dict, list[Problem]]:
             seen[sid] = name
             if sid not in present:
                 problems.append(Problem(sid, layout.MANIFEST, f"is in the {name} split but samples/{sid}/ is missing"))
+    problems += [Problem(sid, None, f"samples/{sid}/ is in no split of {layout.MANIFEST} (left by another dataset?)")
+                 for sid in present if sid not in seen]
+    if (root / layout.GENERATING).is_file():
+        problems.append(Problem(None, layout.GENERATING, "a generation into this folder did not finish; "
+                                "run `recon data generate` again with its settings to complete it"))
     return manifest, problems
+
+
+def _check_provenance(root: Path, sid: str, manifest: dict, views, reported: set) -> list[Problem]:
+    """A generated sample made with other settings than its manifest's, or whose files changed
+    since they were written (their checksums in meta.json) though they read well (files in
+    ``reported`` have a problem said already)."""
+    try:
+        meta = layout.read_meta(root, sid)
+    except DataError:
+        return []  # check_sample reports it
+    problems = []
+    made_with = meta.get("settings")
+    if isinstance(made_with, dict) and manifest.get("generator") == made_with.get("generator"):
+        other = [k for k, v in made_with.items() if manifest.get(k) != v]
+        if other:
+            problems.append(Problem(sid, layout.META, "was generated with other settings than manifest.json's: "
+                                    + ", ".join(f"{k} {made_with[k]} (manifest: {manifest.get(k)})" for k in other)))
+    if "checksums" in meta:
+        folder = root / layout.SAMPLES / sid
+        present = [n for n in layout.sample_files(views)
+                   if n != layout.META and n not in reported and (folder / n).is_file()]
+        problems += [Problem(sid, name, "differs from its checksum in meta.json: changed since it was written")
+                     for name in layout.damaged_files(root, sid, meta, present)]
+    return problems
 
 
 def check_sample(root: Path, sid: str, views, resolution: int | None, min_iou: float = MIN_IOU) -> list[Problem]:
@@ -114,5 +143,6 @@ def check_dataset(root: str | Path, min_iou: float = MIN_IOU) -> list[Problem]:
     if not ids:
         problems.append(Problem(None, layout.SAMPLES, "no sample folders"))
     for sid in ids:
-        problems += check_sample(root, sid, views, resolution, min_iou)
+        found = check_sample(root, sid, views, resolution, min_iou)
+        problems += found + _check_provenance(root, sid, manifest, views, {p.file for p in found})
     return problems

@@ -7,8 +7,10 @@ give the same bytes.
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 import os
+import threading
 import time
 from dataclasses import dataclass
 from functools import partial
@@ -21,7 +23,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColum
 from rich.text import Text
 
 from ..config.data import DataSpec
-from ..contracts.errors import PipelineError
+from ..contracts.errors import DataError, PipelineError
 from . import layout
 from .points import sample_surface, surface_mesh
 from .pose import random_pose, rest_on_layer
@@ -33,6 +35,7 @@ from .voxelize import voxelize
 GENERATOR = "recon.synthetic"
 # Bump when the same settings would give different samples: a rerun then rewrites them all.
 GENERATOR_VERSION = "1.0"
+PARENT_POLL_S = 0.2
 
 
 @dataclass(frozen=True)
@@ -96,14 +99,15 @@ def generate_sample(settings: Settings, index: int) -> layout.Sample:
 
 
 def is_complete(root: Path, settings: Settings, index: int) -> bool:
-    """Whether sample ``index`` is on disk with all its files, made with these settings."""
-    folder = Path(root) / layout.SAMPLES / layout.sample_id(index)
-    if not all((folder / name).is_file() for name in layout.sample_files(settings.views)):
-        return False
+    """Whether sample ``index`` is on disk whole, made with these settings: each of its files is
+    there with the checksum its ``meta.json`` holds (a truncated or edited file is not)."""
+    sid = layout.sample_id(index)
     try:
-        return layout.read_meta(root, layout.sample_id(index)).get("settings") == settings.to_json()
-    except Exception:
+        meta = layout.read_meta(root, sid)
+    except DataError:
         return False
+    files = [name for name in layout.sample_files(settings.views) if name != layout.META]
+    return meta.get("settings") == settings.to_json() and not layout.damaged_files(root, sid, meta, files)
 
 
 def _write(root: Path, settings: Settings, index: int) -> int:
@@ -111,10 +115,19 @@ def _write(root: Path, settings: Settings, index: int) -> int:
     return index
 
 
-def _worker_init() -> None:
+def _worker_init(parent: int) -> None:
     import cv2
 
     cv2.setNumThreads(1)  # one process per core already; threads would only contend
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
+
+
+def _exit_with_parent(parent: int) -> None:
+    # A parent killed outright (kill -9) cannot stop its pool, and a worker would go on through
+    # the tasks already queued to it; it stops instead within a poll of its parent going.
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
 
 
 class _RateColumn(ProgressColumn):
@@ -140,21 +153,94 @@ def resolve_spec(spec: DataSpec | None, overrides: dict) -> DataSpec:
         raise PipelineError("invalid data settings\n" + "\n".join(lines)) from e
 
 
+def _settings_text(record: dict, keys) -> str:
+    def value(v):
+        return ", ".join(map(str, v)) if isinstance(v, list) else str(v)
+
+    return "; ".join(f"{k} {value(record.get(k))}" for k in keys)
+
+
+def _differences(held: dict, wanted: dict) -> str:
+    """What a dataset's record (manifest or generation marker) holds that the settings asked for do not."""
+    keys = [k for k in wanted if k not in ("counts", "split") and held.get(k) != wanted[k]]
+    if not keys and held.get("split") != wanted.get("split"):
+        return "another train/val/test split (data.split)"
+    return f"{_settings_text(held, keys)}, where you asked for {_settings_text(wanted, keys)}"
+
+
+def _own_record(root: Path) -> dict | None:
+    """What recon's generator says the folder holds: a generation under way or cut short (its
+    marker), else a finished dataset (its manifest); None if neither is recon's."""
+    for name in (layout.GENERATING, layout.MANIFEST):
+        try:
+            record = json.loads((root / name).read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(record, dict) and record.get("generator") == GENERATOR:
+            return record
+    return None
+
+
+def claim_folder(root: Path, wanted: dict, overwrite: bool) -> dict | None:
+    """Check that ``root`` may receive the dataset ``wanted`` describes: it is missing, empty,
+    or holds recon's own dataset of these settings (resumed), or of others with ``overwrite``.
+    Returns what it held (None: nothing of recon's). Anything else is refused, saying what is there."""
+    if root.exists() and not root.is_dir():
+        raise DataError(f"{root} is a file; expected a folder for the dataset")
+    entries = sorted(p.name for p in root.iterdir()) if root.is_dir() else []
+    if not entries:
+        return None
+    held = _own_record(root)
+    if held is None:
+        shown = ", ".join(entries[:5]) + (f" and {len(entries) - 5} more" if len(entries) > 5 else "")
+        raise DataError(
+            f"{root} holds {shown}, and no dataset of recon's generator (a manifest.json with generator "
+            f"{GENERATOR!r}); recon generates only into a new or empty folder or over its own dataset, and deletes "
+            "nothing else: choose another folder"
+        )
+    if held != wanted and not overwrite:
+        state = "a dataset" if (root / layout.MANIFEST).is_file() and not (root / layout.GENERATING).is_file() \
+            else "an unfinished generation"
+        raise DataError(
+            f"{root} holds {state} of other settings: {_differences(held, wanted)}. To replace it, add --overwrite "
+            "(overwrite=True from Python; only the files recon wrote are deleted), or choose another folder"
+        )
+    return held
+
+
+def _drop_samples_beyond(root: Path, held: dict, count: int) -> None:
+    """The sample folders of the dataset replaced that the new one does not have: recon's files
+    in them go, and each folder with them unless the user's files are left in it."""
+    for index in range(count, int(held.get("samples", 0))):
+        folder = root / layout.SAMPLES / layout.sample_id(index)
+        if folder.is_dir():
+            layout.remove_written(folder)
+
+
 def generate_dataset(out: str | os.PathLike, spec: DataSpec | None = None, *, workers: int | None = None,
-                     progress: bool = True, **overrides) -> Path:
+                     progress: bool = True, overwrite: bool = False, **overrides) -> Path:
     """Generate (or complete) the synthetic dataset in ``out``; return its path.
 
     ``spec`` gives the settings (``DataSpec()`` when None); ``overrides`` replace its fields by
     name, e.g. ``generate_dataset("data", samples=100, resolution=32)``. ``workers`` processes
-    generate in parallel (default: one per CPU core; 0 or 1: in this process). Complete samples
-    made with the same settings are kept, anything else is (re)written; manifest.json comes
-    last, so a dataset with a manifest is complete. ``progress`` shows a progress bar and the
-    samples/s at the end.
+    generate in parallel (default: one per CPU core; 0 or 1: in this process). ``out`` must be
+    new, empty, or hold recon's own dataset: of the same settings it is completed, samples whose
+    files match their checksums kept and anything else (re)written; of other settings it is
+    refused, unless ``overwrite`` (then only the files recon wrote are replaced or deleted).
+    generating.json comes first and manifest.json last, so a dataset with a manifest and no
+    marker is complete. ``progress`` shows a progress bar and the samples/s at the end.
     """
     spec = resolve_spec(spec, overrides)
     settings = Settings.of(spec)
     root = Path(out)
-    (root / layout.SAMPLES).mkdir(parents=True, exist_ok=True)
+    wanted = manifest_for(spec)
+    held = claim_folder(root, wanted, overwrite)
+    root.mkdir(parents=True, exist_ok=True)
+    layout.write_manifest(root, wanted, layout.GENERATING)
+    if held is not None and held != wanted:
+        (root / layout.MANIFEST).unlink(missing_ok=True)
+        _drop_samples_beyond(root, held, spec.samples)
+    (root / layout.SAMPLES).mkdir(exist_ok=True)
     layout.remove_temporaries(root)
     pending = [i for i in range(spec.samples) if not is_complete(root, settings, i)]
     workers = min(os.cpu_count() or 1, len(pending)) if workers is None else min(workers, len(pending))
@@ -169,11 +255,12 @@ def generate_dataset(out: str | os.PathLike, spec: DataSpec | None = None, *, wo
                 job(i)
                 bar.advance(task)
         else:
-            with multiprocessing.get_context("spawn").Pool(workers, initializer=_worker_init) as pool:
+            with multiprocessing.get_context("spawn").Pool(workers, _worker_init, (os.getpid(),)) as pool:
                 for _ in pool.imap_unordered(job, pending):
                     bar.advance(task)
     elapsed = time.perf_counter() - start
-    layout.write_manifest(root, manifest_for(spec))
+    layout.write_manifest(root, wanted)
+    (root / layout.GENERATING).unlink()
     if pending:
         console.print(f"generated {len(pending)} samples in {elapsed:.1f} s "
                       f"({len(pending) / elapsed:.2f} samples/s, {max(workers, 1)} process(es)); "

@@ -7,6 +7,7 @@ complete or was left by another tool or an older crash (and is then rewritten). 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -20,6 +21,8 @@ import numpy as np
 from ..contracts.errors import DataError
 
 MANIFEST = "manifest.json"
+# Written first by a generation and removed after its manifest: what it says the folder will hold.
+GENERATING = "generating.json"
 SAMPLES = "samples"
 VOXELS = "voxels.npy"
 POINTS = "pointcloud.npy"
@@ -69,8 +72,17 @@ def _write_png(path: Path, array: np.ndarray) -> None:
         raise DataError(f"could not write {path}")
 
 
+def checksum(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def write_sample(root: Path, sample: Sample) -> Path:
-    """Write ``sample`` into ``root/samples/<id>`` atomically; return the folder."""
+    """Write ``sample`` into ``root/samples/<id>``; return the folder. Its ``meta.json`` lists
+    the checksum of every other file, so a resumed generation can tell a sample whole.
+
+    A new folder is written under a temporary name and renamed into place. Into an existing
+    folder the files go one by one, ``meta.json`` last, replacing only the files recon wrote
+    there before: whatever else the folder holds is the user's and stays."""
     samples = Path(root) / SAMPLES
     final = samples / sample.id
     tmp = samples / f"{TMP_PREFIX}{sample.id}-{os.getpid()}"
@@ -82,11 +94,46 @@ def write_sample(root: Path, sample: Sample) -> Path:
         _write_png(tmp / mask_file(view), sample.masks[view])
     np.save(tmp / VOXELS, np.ascontiguousarray(sample.voxels, dtype=bool))
     np.save(tmp / POINTS, np.ascontiguousarray(sample.points, dtype=np.float32))
-    (tmp / META).write_text(dump_json(sample.meta))
-    if final.exists():
-        shutil.rmtree(final)
-    os.replace(tmp, final)
+    checksums = {p.name: checksum(p) for p in sorted(tmp.iterdir())}
+    (tmp / META).write_text(dump_json({**sample.meta, "checksums": checksums}))
+    if not final.is_dir() or remove_written(final):
+        os.replace(tmp, final)
+        return final
+    for path in sorted(tmp.iterdir(), key=lambda p: p.name == META):
+        os.replace(path, final / path.name)
+    tmp.rmdir()
     return final
+
+
+def written_files(folder: Path) -> list[str]:
+    """The files of a sample folder that recon wrote: those its ``meta.json`` lists, and itself."""
+    try:
+        listed = json.loads((Path(folder) / META).read_text()).get("checksums", {})
+    except (OSError, ValueError, AttributeError):
+        return []
+    # Plain names only: a meta.json that lists a path elsewhere must not make recon delete it.
+    return [name for name in listed if name == Path(name).name] + [META]
+
+
+def remove_written(folder: Path) -> bool:
+    """Delete what recon wrote in a sample folder (``meta.json`` first, so a folder caught half
+    way is not taken as whole), and the folder if nothing else is left; whether it is gone."""
+    for name in sorted(written_files(folder), key=lambda n: n != META):
+        (Path(folder) / name).unlink(missing_ok=True)
+    try:
+        Path(folder).rmdir()
+        return True
+    except OSError:  # it holds files of the user's
+        return False
+
+
+def damaged_files(root: Path, sid: str, meta: dict, names) -> list[str]:
+    """Which of ``names`` in sample ``sid`` are missing or differ from the checksum its
+    ``meta.json`` holds (a file with no checksum cannot be vouched for, and counts)."""
+    folder = Path(root) / SAMPLES / sid
+    listed = meta.get("checksums")
+    listed = listed if isinstance(listed, dict) else {}
+    return [n for n in names if not (folder / n).is_file() or listed.get(n) != checksum(folder / n)]
 
 
 def remove_temporaries(root: Path) -> None:
@@ -217,8 +264,8 @@ def read_manifest(root: Path) -> dict:
     return manifest
 
 
-def write_manifest(root: Path, manifest: dict) -> None:
-    path = Path(root) / MANIFEST
-    tmp = path.with_name(TMP_PREFIX + MANIFEST)
+def write_manifest(root: Path, manifest: dict, name: str = MANIFEST) -> None:
+    path = Path(root) / name
+    tmp = path.with_name(TMP_PREFIX + name)
     tmp.write_text(dump_json(manifest))
     os.replace(tmp, path)

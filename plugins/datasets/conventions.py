@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import shlex
 from pathlib import Path
 from typing import ClassVar
 
@@ -70,11 +71,25 @@ class _ConventionsLayout(DatasetSource):
             raise DataError(
                 f"dataset {root} does not match the pipeline's data section: "
                 + "; ".join(problems)
-                + f". {self.fix_hint}"
+                + f". {self.fix_hint}; to make one that fits: {generate_command(want)}"
             )
         return manifest
 
     fix_hint: ClassVar[str] = ""
+
+
+def generate_command(data: DataSpec, out: str = "DIR") -> str:
+    """The ``recon data generate`` command that makes exactly the dataset ``data`` describes."""
+    default = DataSpec()
+    args = ["recon", "data", "generate", "--out", out, "--samples", data.samples, "--seed", data.seed,
+            "--resolution", data.resolution, "--image-size", data.image_size, "--pose", data.pose]
+    for field in ("views", "kinds", "points", "voxelizer"):
+        value = getattr(data, field)
+        if value != getattr(default, field):
+            args += [f"--{field}", *(value if isinstance(value, list) else [value])]
+    if data.split != default.split:
+        args += ["--split", data.split.train, data.split.val, data.split.test]
+    return shlex.join(map(str, args))
 
 
 class SyntheticSource(_ConventionsLayout):
