@@ -3,15 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import re
+import shlex
 import shutil
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from recon.core.cli import main
 from recon.core.cli.data import register
 from recon.core.contracts.errors import DataError, ReconError
 from recon.core.data import check_dataset, generate_dataset
+from recon.core.run.datasets import dataset_root, ensure_dataset
+
+from support import TINY, tiny_spec
 
 
 @pytest.fixture(scope="module")
@@ -99,3 +106,60 @@ def test_show_names_a_missing_sample(root):
 
     with pytest.raises(DataError, match="sample 000042"):
         show_sample(root, "000042")
+
+
+# Generating for a pipeline, and the command a mismatch prints ----------------------------------
+
+
+def _files(root):
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_generate_for_a_pipeline_makes_exactly_the_dataset_recon_run_reads(tiny_data, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    sets = [a for s in TINY for a in ("--set", s)]
+    assert main(["data", "generate", "--pipeline", "enhanced_pix2vox_cpu", *sets, "--workers", "0"]) == 0
+    root = dataset_root(tiny_spec())  # where `recon run` looks, with no --data
+    assert "recon run --pipeline enhanced_pix2vox_cpu` reads it" in capsys.readouterr().out
+    assert _files(tmp_path / root) == _files(tiny_data)
+    assert ensure_dataset(tiny_spec(), tmp_path / root, progress=False) == tmp_path / root
+    assert main(["data", "generate", "--pipeline", "enhanced_pix2vox_cpu", "--samples", "3"]) == 2
+    assert "--pipeline takes the dataset's settings from the pipeline's data section, so --samples" in \
+        capsys.readouterr().err
+
+
+def test_a_dataset_that_does_not_fit_is_refused_with_the_command_that_makes_one(tiny_data, tmp_path, capsys):
+    other = generate_dataset(tmp_path / "other", samples=2, resolution=32, image_size=32, workers=0, progress=False)
+    with pytest.raises(DataError, match="its grids are 32\\^3, the pipeline's data.resolution is 16") as refused:
+        ensure_dataset(tiny_spec(), other, progress=False)
+    command = str(refused.value).split("to make one that fits: ")[1]
+    argv = shlex.split(command.replace("--out DIR", f"--out {tmp_path / 'fits'}"))
+    assert argv[:3] == ["recon", "data", "generate"]
+    assert main([*argv[1:], "--workers", "0"]) == 0
+    assert _files(tmp_path / "fits") == _files(tiny_data)
+    ensure_dataset(tiny_spec(), tmp_path / "fits", progress=False)
+
+
+# The sample page --------------------------------------------------------------------------------
+
+
+def test_show_writes_its_page_outside_the_dataset_and_says_where(root, tmp_path, capsys):
+    before = _files(root)
+    assert main(["data", "show", str(root), "3"]) == 0
+    printed = capsys.readouterr().out
+    page = Path(re.search(r"wrote (\S+\.html)", printed)[1])
+    assert page.is_file() and not page.is_relative_to(root) and _files(root) == before
+    assert page.read_text().count('<img src="data:image/png;base64') == 10
+    page.unlink()
+
+
+def test_show_replaces_only_a_page_of_its_own(root, tmp_path, capsys):
+    page = tmp_path / "page.html"
+    assert main(["data", "show", str(root), "1", "--out", str(page)]) == 0
+    assert main(["data", "show", str(root), "2", "--out", str(page)]) == 0  # its own page: replaced
+    assert "sample 000002" in page.read_text()
+    mine = tmp_path / "mine.html"
+    mine.write_text("<html>the user's</html>")
+    assert main(["data", "show", str(root), "1", "--out", str(mine)]) == 2
+    assert f"--out {mine} exists and is not a page recon data show wrote" in capsys.readouterr().err
+    assert mine.read_text() == "<html>the user's</html>"

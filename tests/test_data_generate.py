@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +23,7 @@ from recon.core.contracts.geometry import (
     resize_mask,
     world_to_image,
 )
-from recon.core.data import generate_dataset, layout
+from recon.core.data import check_dataset, generate_dataset, layout
 from recon.core.data.generator import Settings, generate_sample
 from recon.core.data.points import surface_mesh
 from recon.core.data.pose import Pose, random_pose
@@ -183,3 +188,122 @@ def test_bad_override_is_a_user_error(tmp_path):
         generate_dataset(tmp_path, resolution=48, progress=False)
     with pytest.raises(PipelineError, match="unknown shape kind 'pyramidd'"):
         generate_dataset(tmp_path, kinds=["pyramidd"], progress=False)
+
+
+# What generation keeps, replaces and refuses ---------------------------------------------------
+
+
+def cli(*argv: str) -> int:
+    from recon.core.cli import main
+
+    return main(["data", "generate", "--resolution", "16", "--image-size", "32", "--workers", "0", *argv])
+
+
+def test_case_2_another_dataset_in_the_folder_is_refused_and_replaced_only_with_overwrite(tmp_path, capsys):
+    root = tmp_path / "d"
+    assert cli("--out", str(root), "--samples", "12", "--seed", "1") == 0
+    ours = root / "samples" / "000003" / "notes.txt"
+    beyond = root / "samples" / "000010" / "notes.txt"
+    for note in (ours, beyond):
+        note.write_text("the user's")
+    before = _files(root)
+    capsys.readouterr()
+    assert cli("--out", str(root), "--samples", "8", "--seed", "2") == 2
+    assert (f"{root} holds a dataset of other settings: seed 1; samples 12, where you asked for seed 2; samples 8. "
+            "To replace it, add --overwrite") in capsys.readouterr().err
+    assert _files(root) == before  # nothing touched
+    assert cli("--out", str(root), "--samples", "8", "--seed", "2", "--overwrite") == 0
+    manifest = json.loads((root / "manifest.json").read_text())
+    assert manifest["samples"] == 8 and manifest["seed"] == 2 and not (root / layout.GENERATING).exists()
+    assert ours.read_text() == beyond.read_text() == "the user's"  # the user's files stay, in kept and dropped samples
+    assert layout.read_meta(root, "000003")["seed"] == 2
+    assert sorted(layout.sample_ids(root)) == [layout.sample_id(i) for i in range(8)] + ["000010"]
+    assert list((root / "samples" / "000010").iterdir()) == [beyond]
+    # What is left of the old dataset is the user's folder, and data check says so.
+    assert [(p.sample, p.message) for p in check_dataset(root)] == [
+        ("000010", "samples/000010/ is in no split of manifest.json (left by another dataset?)")]
+
+
+@pytest.mark.parametrize("overwrite", [(), ("--overwrite",)])
+def test_case_2_a_folder_holding_what_is_not_recons_is_refused(tmp_path, capsys, overwrite):
+    root = tmp_path / "thesis"
+    root.mkdir()
+    (root / "thesis.tex").write_text("the user's")
+    (root / "manifest.json").write_text(json.dumps({"generator": "another tool"}))
+    assert cli("--out", str(root), "--samples", "2", *overwrite) == 2
+    assert (f"{root} holds manifest.json, thesis.tex, and no dataset of recon's generator"
+            in capsys.readouterr().err)
+    assert sorted(p.name for p in root.iterdir()) == ["manifest.json", "thesis.tex"]
+
+
+def test_case_2_an_interrupted_generation_resumes_and_one_of_other_settings_is_refused(tmp_path, capsys):
+    root = generate_dataset(tmp_path / "d", **TINY, workers=0, progress=False)
+    before = _files(root)
+    (root / "manifest.json").unlink()  # as a run cut short before its manifest leaves it
+    layout.write_manifest(root, json.loads(before["manifest.json"]), layout.GENERATING)
+    assert cli("--out", str(root), "--samples", "6", "--seed", "3") == 2
+    assert f"{root} holds an unfinished generation of other settings: seed 0" in capsys.readouterr().err
+    generate_dataset(root, **TINY, workers=0, progress=False)
+    assert _files(root) == before
+
+
+def test_case_10_a_resumed_generation_regenerates_samples_whose_files_were_damaged(tmp_path, capsys):
+    root = generate_dataset(tmp_path / "d", **TINY, workers=0, progress=False)
+    before = _files(root)
+    voxels = root / "samples" / "000002" / "voxels.npy"
+    voxels.write_bytes(voxels.read_bytes()[:100])  # truncated
+    png = root / "samples" / "000004" / "left.png"
+    data = bytearray(png.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # one byte changed: the file still has its length and its end
+    png.write_bytes(bytes(data))
+    generate_dataset(root, **TINY, workers=0, progress=True)
+    assert "generated 2 samples" in capsys.readouterr().err
+    assert _files(root) == before
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads the process table in /proc")
+def test_case_13b_workers_stop_soon_after_their_parent_is_killed(tmp_path):
+    root = tmp_path / "d"
+    # About 0.2 s a sample here: the tasks queued to the workers would keep them going for seconds.
+    script = (f"from recon.core.data import generate_dataset; generate_dataset({str(root)!r}, samples=40, "
+              "resolution=32, image_size=128, workers=2, progress=False)")
+    parent = subprocess.Popen([sys.executable, "-c", script], env=os.environ.copy())
+    try:
+        deadline = time.monotonic() + 120
+        while not any((root / "samples").glob("0*")) and time.monotonic() < deadline:  # a task done: both busy
+            time.sleep(0.05)
+        workers = _children(parent.pid)
+        assert workers and parent.poll() is None
+        parent.kill()
+        parent.wait()
+        killed = time.monotonic()
+        while any(map(_alive, workers)) and time.monotonic() - killed < 10:
+            time.sleep(0.05)
+        assert time.monotonic() - killed < 1.5, "workers ran on after their parent was killed"
+    finally:
+        parent.kill()
+        for pid in _children(parent.pid):
+            os.kill(pid, signal.SIGKILL)
+
+
+def _stat(pid: int) -> list[str]:
+    text = Path(f"/proc/{pid}/stat").read_text()
+    return text[text.rindex(")") + 2:].split()  # state, parent, ...
+
+
+def _children(parent: int) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        try:
+            if entry.name.isdigit() and int(_stat(int(entry.name))[1]) == parent:
+                pids.append(int(entry.name))
+        except (OSError, ValueError):
+            continue
+    return pids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return _stat(pid)[0] != "Z"
+    except OSError:
+        return False

@@ -142,6 +142,10 @@ def check_dataset(root: str | Path, min_iou: float = MIN_IOU) -> list[Problem]:
     ids = layout.sample_ids(root)
     if not ids:
         problems.append(Problem(None, layout.SAMPLES, "no sample folders"))
+    splits = manifest.get("split")
+    if isinstance(splits, dict):  # a folder in no split is said once, above, and is not the dataset's to check
+        listed = {str(sid) for members in splits.values() if isinstance(members, list) for sid in members}
+        ids = [sid for sid in ids if sid in listed]
     for sid in ids:
         found = check_sample(root, sid, views, resolution, min_iou)
         problems += found + _check_provenance(root, sid, manifest, views, {p.file for p in found})
