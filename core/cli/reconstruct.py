@@ -69,13 +69,15 @@ def _reconstruct(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("reconstruct", help="reconstruct a voxel grid from your own images of the views")
-    p.add_argument("--checkpoint", required=True, type=Path, help="a checkpoint written by `recon train`")
+    p.add_argument("--checkpoint", required=True, type=Path, metavar="CKPT",
+                   help="a checkpoint written by `recon train` (runs/<run>/checkpoints/best.pt)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument(
         "--views",
         nargs="+",
         metavar="IMAGE",
-        help="images named by view (front.png, left.jpg, ...) or all views in the model's order",
+        help="images named by view (front.png, left.jpg, ...), or all views in the model's order with none "
+             "named by view; the output says which file became which view",
     )
     src.add_argument(
         "--views-dir",
@@ -83,22 +85,17 @@ def register(subparsers) -> None:
         metavar="DIR",
         help="a folder of view images, of sample folders, or a dataset (samples/<id>/)",
     )
-    p.add_argument("--out", required=True, type=Path, help="output folder (one subfolder per sample in batch mode)")
-    p.add_argument("--format", default=",".join(FORMATS), help=f"comma-separated: {', '.join(FORMATS)} or all")
-    p.add_argument("--threshold", type=float, help="binarise at p >= T (default: the checkpoint's declared threshold)")
-    p.add_argument(
-        "--mesh",
-        choices=["blocky", "smooth"],
-        default="blocky",
-        help="blocky: exposed voxel faces; smooth: marching cubes",
-    )
-    p.add_argument(
-        "--aspect",
-        choices=["pad", "crop"],
-        default="pad",
-        help="non-square images: pad on their border colour (default) or centre-crop",
-    )
-    p.add_argument("--batch-size", type=int, default=8, help="samples per forward pass in batch mode")
-    p.add_argument("--device", default="cpu", help="cpu (default), auto, cuda or cuda:N")
-    p.add_argument("-v", "--verbose", action="store_true", help="describe every sample in batch mode")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR",
+                   help="output folder, made when missing (one subfolder per sample in batch mode)")
+    p.add_argument("--format", default=",".join(FORMATS),
+                   help=f"the outputs to write, comma-separated: {', '.join(FORMATS)}, or all")
+    p.add_argument("--threshold", type=float, metavar="T",
+                   help="binarise at p >= T, a number in (0, 1) (default: the checkpoint's declared threshold)")
+    p.add_argument("--mesh", choices=["blocky", "smooth"], default="blocky",
+                   help="blocky: the exposed voxel faces; smooth: marching cubes")
+    p.add_argument("--aspect", choices=["pad", "crop"], default="pad",
+                   help="non-square images: pad: padded on their border colour; crop: centre-cropped")
+    p.add_argument("--batch-size", type=int, default=8, metavar="N", help="samples per forward pass in batch mode")
+    p.add_argument("--device", default="cpu", help="where the model runs: cpu, auto, cuda or cuda:N")
+    p.add_argument("-v", "--verbose", action="store_true", help="describe every sample in batch mode, not only one")
     p.set_defaults(func=_reconstruct)
