@@ -1,8 +1,9 @@
 """A dataset on disk, exactly as docs/conventions.md "A sample on disk".
 
-Writing goes through a temporary folder renamed into place, so a sample folder either is
-complete or was left by another tool or an older crash (and is then rewritten). Reading raises
-:class:`DataError` naming the sample and the file, what is wrong and what was expected.
+A sample's ``meta.json`` holds the checksum of each of its other files, written last, so a
+sample folder is whole exactly when its files match it; writing replaces only the files recon
+wrote, and a folder's other files are the user's. Reading raises :class:`DataError` naming the
+sample and the file, what is wrong and what was expected.
 """
 
 from __future__ import annotations

@@ -81,7 +81,7 @@ def check_threshold(value: float, where: str) -> float:
     if not 0.0 < value < 1.0:
         raise PipelineError(
             f"{where}: threshold {value} is not a number in (0, 1); a voxel is occupied where p >= threshold, "
-            "so 0 would fill the grid, 1 or more (or nan) empty it; 0.5 is the usual choice"
+            "so 0 would fill the grid and 1 or more, or nan, leave it (nearly) empty; 0.5 is the usual choice"
         )
     return value
 
