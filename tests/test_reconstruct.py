@@ -409,3 +409,23 @@ def test_case_12_a_model_with_nan_weights_is_refused_not_reconstructed_empty(dat
     err = capsys.readouterr().err
     assert f"the model in {ckpt} has NaN or infinite values in 1 weight tensor(s) (first: decoder." in err
     assert not (tmp_path / "out").exists()
+
+
+def test_files_of_the_users_in_out_are_never_overwritten(fixed_ckpt, dataset, tmp_path, capsys):
+    views = [sample_dir(dataset) / f"{v}.png" for v in VIEW_NAMES]
+    out = tmp_path / "project"
+    out.mkdir()
+    (out / "model.obj").write_text("the user's mesh")
+    assert reconstruct_cli(fixed_ckpt, views, out) == 2
+    captured = capsys.readouterr()
+    assert f"{out} holds model.obj, which recon did not write" in captured.err and "model from" not in captured.out
+    assert (out / "model.obj").read_text() == "the user's mesh"
+    ours = tmp_path / "ours"
+    assert reconstruct_cli(fixed_ckpt, views, ours, "--format", "obj") == 0
+    assert reconstruct_cli(fixed_ckpt, views, ours) == 0  # its own outputs: replaced
+    batch = tmp_path / "batch"
+    batch.mkdir()
+    (batch / "index.json").write_text('["the list of the user"]')
+    argv = ["reconstruct", "--checkpoint", str(fixed_ckpt), "--views-dir", str(dataset), "--out", str(batch)]
+    assert main(argv) == 2
+    assert f"{batch / 'index.json'} is not an index recon wrote" in capsys.readouterr().err

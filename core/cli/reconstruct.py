@@ -9,10 +9,19 @@ from pathlib import Path
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from ..reconstruct.export import FORMATS, check_output_folder, parse_formats, write_outputs
+from ..reconstruct.export import (
+    FORMATS,
+    OutputFolderError,
+    check_output_folder,
+    check_outputs_replaceable,
+    parse_formats,
+    write_outputs,
+)
 from ..reconstruct.pipeline import ReconstructionPipeline, check_threshold, samples_in, views_from_files
 from ..run.device import pick_device
 from .common import console
+
+INDEX_FILE = "index.json"  # batch mode's list of the samples and their folders
 
 
 def _describe(rec, out: Path, files) -> None:
@@ -35,12 +44,31 @@ def _describe(rec, out: Path, files) -> None:
     console.print(f"  [dim]wrote {', '.join(files)}[/dim]", highlight=False)
 
 
+def _check_replaceable(out: Path, names: list[str]) -> None:
+    """Nothing of the user's in ``out`` would be overwritten: checked before the model runs."""
+    if len(names) == 1:
+        check_outputs_replaceable(out)
+        return
+    for name in names:
+        check_outputs_replaceable(out / name)
+    try:
+        index = json.loads((out / INDEX_FILE).read_text())
+    except FileNotFoundError:
+        return
+    except (OSError, ValueError):
+        index = None
+    if not (isinstance(index, dict) and all(isinstance(v, dict) and "folder" in v for v in index.values())):
+        raise OutputFolderError(f"{out / INDEX_FILE} is not an index recon wrote, and batch mode would replace it; "
+                                "choose another --out")
+
+
 def _reconstruct(args: argparse.Namespace) -> int:
     formats = parse_formats(args.format)
     check_output_folder(args.out)
     if args.threshold is not None:
         check_threshold(args.threshold, "--threshold")
     samples = [("sample", views_from_files(args.views))] if args.views else samples_in(args.views_dir)
+    _check_replaceable(args.out, [name for name, _ in samples])
     pipe = ReconstructionPipeline.from_checkpoint(
         args.checkpoint, threshold=args.threshold, aspect=args.aspect, device=pick_device(args.device)
     )
@@ -62,7 +90,7 @@ def _reconstruct(args: argparse.Namespace) -> int:
             if single or args.verbose:
                 _describe(rec, out, files)
     if not single:
-        (args.out / "index.json").write_text(json.dumps(index, indent=2) + "\n")
+        (args.out / INDEX_FILE).write_text(json.dumps(index, indent=2) + "\n")
         console.print(f"{len(samples)} samples reconstructed into {escape(str(args.out))} (index.json lists them)")
     return 0
 

@@ -63,6 +63,22 @@ def check_output_folder(folder: Path, option: str = "--out") -> Path:
     return folder
 
 
+def check_outputs_replaceable(folder: Path) -> Path:
+    """``folder`` unless it holds files of the output names that no reconstruction of recon's
+    wrote (its ``reconstruction.json`` lists what it wrote): writing would replace them."""
+    try:
+        written = json.loads((Path(folder) / SUMMARY_FILE).read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        written = []
+    foreign = sorted(name for name in OUTPUT_FILES if (Path(folder) / name).exists() and name not in written)
+    if foreign:
+        raise OutputFolderError(
+            f"{folder} holds {', '.join(foreign)}, which recon did not write and a reconstruction there would "
+            "replace; choose another --out"
+        )
+    return Path(folder)
+
+
 def parse_formats(text: str) -> tuple[str, ...]:
     """``"npy,obj"`` to ``("npy", "obj")``; ``"all"`` to every format; unknown names are errors."""
     names = tuple(dict.fromkeys(f.strip().lower() for f in text.split(",") if f.strip()))
