@@ -9,7 +9,8 @@ form field names a view. Nothing the visitor sends becomes a path: results go to
 ``<out_dir>/<random id>/`` under fixed names, beside a marker file that says the folder is the
 server's, and only those names are served back and only those folders pruned. The model is
 loaded once and runs one request at a time; the memory a request used is handed back to the
-system when it ends. Each request is logged in one line: method, path, status, size, time.
+system when it ends. Each request is logged in one line: client, method, path, status, size of
+the answer and the time until it was ready.
 """
 
 from __future__ import annotations
@@ -244,9 +245,10 @@ class Handler(BaseHTTPRequestHandler):
         self.send_header("X-Content-Type-Options", "nosniff")
         for key, value in (extra or {}).items():
             self.send_header(key, value)
+        # Logged before the body goes, so a client's next request cannot be logged ahead of this one.
+        self.log_request(status, len(body))
         self.end_headers()
         self.wfile.write(body)
-        self.log_request(status, len(body))
 
     def _json(self, status: HTTPStatus, obj, extra: Optional[dict] = None) -> None:
         self._send(status, json.dumps(obj).encode("utf-8"), "application/json", extra)
@@ -318,14 +320,16 @@ class Handler(BaseHTTPRequestHandler):
         """Answer ``e``, then read and drop what the client still sends of its body (up to
         :data:`DRAIN_BYTES`): closing on unread data would reset the connection, and the client
         would see a broken pipe instead of the answer."""
-        retry = {"Retry-After": str(RETRY_AFTER_S)} if e.status == HTTPStatus.TOO_MANY_REQUESTS else None
+        extra = {"Connection": "close"}
+        if e.status == HTTPStatus.TOO_MANY_REQUESTS:
+            extra["Retry-After"] = str(RETRY_AFTER_S)
         self.close_connection = True
-        self._json(e.status, {"error": str(e)}, retry)
-        self.wfile.flush()
-        self.connection.shutdown(socket.SHUT_WR)
-        self.connection.settimeout(RETRY_AFTER_S)
+        self._json(e.status, {"error": str(e)}, extra)
         left = DRAIN_BYTES
         try:
+            self.wfile.flush()
+            self.connection.shutdown(socket.SHUT_WR)
+            self.connection.settimeout(RETRY_AFTER_S)
             while left > 0 and (chunk := self.rfile.read1(min(left, 1 << 16))):
                 left -= len(chunk)
         except OSError:
