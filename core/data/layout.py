@@ -1,15 +1,18 @@
 """A dataset on disk, exactly as docs/conventions.md "A sample on disk".
 
-Writing goes through a temporary folder renamed into place, so a sample folder either is
-complete or was left by another tool or an older crash (and is then rewritten). Reading raises
-:class:`DataError` naming the sample and the file, what is wrong and what was expected.
+A sample's ``meta.json`` holds the checksum of each of its other files, written last, so a
+sample folder is whole exactly when its files match it; writing replaces only the files recon
+wrote, and a folder's other files are the user's. Reading raises :class:`DataError` naming the
+sample and the file, what is wrong and what was expected.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,12 +22,14 @@ import numpy as np
 from ..contracts.errors import DataError
 
 MANIFEST = "manifest.json"
+# Written first by a generation and removed after its manifest: what it says the folder will hold.
+GENERATING = "generating.json"
 SAMPLES = "samples"
 VOXELS = "voxels.npy"
 POINTS = "pointcloud.npy"
 META = "meta.json"
 TMP_PREFIX = ".tmp-"
-PNG_END = b"IEND\xaeB`\x82"  # the last 8 bytes of every complete PNG
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def sample_id(index: int) -> str:
@@ -68,8 +73,17 @@ def _write_png(path: Path, array: np.ndarray) -> None:
         raise DataError(f"could not write {path}")
 
 
+def checksum(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def write_sample(root: Path, sample: Sample) -> Path:
-    """Write ``sample`` into ``root/samples/<id>`` atomically; return the folder."""
+    """Write ``sample`` into ``root/samples/<id>``; return the folder. Its ``meta.json`` lists
+    the checksum of every other file, so a resumed generation can tell a sample whole.
+
+    A new folder is written under a temporary name and renamed into place. Into an existing
+    folder the files go one by one, ``meta.json`` last, replacing only the files recon wrote
+    there before: whatever else the folder holds is the user's and stays."""
     samples = Path(root) / SAMPLES
     final = samples / sample.id
     tmp = samples / f"{TMP_PREFIX}{sample.id}-{os.getpid()}"
@@ -81,11 +95,46 @@ def write_sample(root: Path, sample: Sample) -> Path:
         _write_png(tmp / mask_file(view), sample.masks[view])
     np.save(tmp / VOXELS, np.ascontiguousarray(sample.voxels, dtype=bool))
     np.save(tmp / POINTS, np.ascontiguousarray(sample.points, dtype=np.float32))
-    (tmp / META).write_text(dump_json(sample.meta))
-    if final.exists():
-        shutil.rmtree(final)
-    os.replace(tmp, final)
+    checksums = {p.name: checksum(p) for p in sorted(tmp.iterdir())}
+    (tmp / META).write_text(dump_json({**sample.meta, "checksums": checksums}))
+    if not final.is_dir() or remove_written(final):
+        os.replace(tmp, final)
+        return final
+    for path in sorted(tmp.iterdir(), key=lambda p: p.name == META):
+        os.replace(path, final / path.name)
+    tmp.rmdir()
     return final
+
+
+def written_files(folder: Path) -> list[str]:
+    """The files of a sample folder that recon wrote: those its ``meta.json`` lists, and itself."""
+    try:
+        listed = json.loads((Path(folder) / META).read_text()).get("checksums", {})
+    except (OSError, ValueError, AttributeError):
+        return []
+    # Plain names only: a meta.json that lists a path elsewhere must not make recon delete it.
+    return [name for name in listed if name == Path(name).name] + [META]
+
+
+def remove_written(folder: Path) -> bool:
+    """Delete what recon wrote in a sample folder (``meta.json`` first, so a folder caught half
+    way is not taken as whole), and the folder if nothing else is left; whether it is gone."""
+    for name in sorted(written_files(folder), key=lambda n: n != META):
+        (Path(folder) / name).unlink(missing_ok=True)
+    try:
+        Path(folder).rmdir()
+        return True
+    except OSError:  # it holds files of the user's
+        return False
+
+
+def damaged_files(root: Path, sid: str, meta: dict, names) -> list[str]:
+    """Which of ``names`` in sample ``sid`` are missing or differ from the checksum its
+    ``meta.json`` holds (a file with no checksum cannot be vouched for, and counts)."""
+    folder = Path(root) / SAMPLES / sid
+    listed = meta.get("checksums")
+    listed = listed if isinstance(listed, dict) else {}
+    return [n for n in names if not (folder / n).is_file() or listed.get(n) != checksum(folder / n)]
 
 
 def remove_temporaries(root: Path) -> None:
@@ -114,6 +163,20 @@ def _missing(path: Path, sid: str, what: str) -> DataError:
     return DataError(f"sample {sid}: {path} is missing; expected {what}")
 
 
+def png_is_whole(data: bytes) -> bool:
+    """Whether a PNG's chunks run whole up to its IEND chunk. libpng fills a truncated file's
+    missing rows silently, so decoding alone does not tell; bytes after IEND are allowed, as in
+    every PNG reader (some tools append metadata there)."""
+    offset = len(PNG_SIGNATURE)
+    while offset + 8 <= len(data):
+        (length,) = struct.unpack_from(">I", data, offset)
+        kind = data[offset + 4:offset + 8]
+        offset += 12 + length  # length, type, data, CRC
+        if kind == b"IEND":
+            return offset <= len(data)
+    return False
+
+
 def read_png(root: Path, sid: str, name: str, colour: bool) -> np.ndarray:
     """An image (RGB ``[H, W, 3]``) or a mask (``[H, W]``) as uint8."""
     path = _where(root, sid, name)
@@ -123,8 +186,7 @@ def read_png(root: Path, sid: str, name: str, colour: bool) -> np.ndarray:
     except FileNotFoundError as e:
         raise _missing(path, sid, what) from e
     array = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR if colour else cv2.IMREAD_GRAYSCALE)
-    # libpng fills a truncated file's missing rows silently; the end marker tells.
-    if array is None or (data[:8] == b"\x89PNG\r\n\x1a\n" and not data.endswith(PNG_END)):
+    if array is None or (data.startswith(PNG_SIGNATURE) and not png_is_whole(data)):
         raise DataError(f"sample {sid}: {path} is truncated or not an image ({len(data)} bytes); expected {what}")
     return cv2.cvtColor(array, cv2.COLOR_BGR2RGB) if colour else array
 
@@ -203,8 +265,8 @@ def read_manifest(root: Path) -> dict:
     return manifest
 
 
-def write_manifest(root: Path, manifest: dict) -> None:
-    path = Path(root) / MANIFEST
-    tmp = path.with_name(TMP_PREFIX + MANIFEST)
+def write_manifest(root: Path, manifest: dict, name: str = MANIFEST) -> None:
+    path = Path(root) / name
+    tmp = path.with_name(TMP_PREFIX + name)
     tmp.write_text(dump_json(manifest))
     os.replace(tmp, path)
