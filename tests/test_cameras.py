@@ -6,6 +6,8 @@ brute-force visual hull."""
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -259,7 +261,7 @@ def test_reconstruct_takes_any_views_through_their_cameras(lift_checkpoint, tmp_
     pipe = ReconstructionPipeline.from_checkpoint(lift_checkpoint)
     rec = pipe.reconstruct({f.name: f for f in files}, cameras={f.name: c for f, c in zip(files, cameras)})
     assert rec.occupancy.shape == (16, 16, 16) and rec.views == ("view_00", "view_01", "view_02")
-    assert rec.given == {"view_00": "photo0.png", "view_01": "photo1.png", "view_02": "photo2.png"}
+    assert [Path(rec.images[v].where).name for v in rec.views] == ["photo0.png", "photo1.png", "photo2.png"]
     # The same photos in another order, with their cameras, give the same grid: the fuser reads cameras, not slots.
     again = pipe.reconstruct([files[2], files[0], files[1]], cameras=[cameras[2], cameras[0], cameras[1]])
     np.testing.assert_allclose(again.probabilities, rec.probabilities, atol=1e-5)
@@ -283,7 +285,7 @@ def test_recon_reconstruct_reads_a_cameras_file(lift_checkpoint, tmp_path, capsy
                  "--cameras", str(tmp_path / "cameras.json"), "--out", str(out), "--format", "npy"]) == 0
     assert np.load(out / "voxels.npy").shape == (16, 16, 16)
     printed = capsys.readouterr().out
-    assert "view_00 photo0.png" in printed and "view_01 photo1.png" in printed
+    assert re.search(r"view_00 <- \S*photo0.png", printed) and re.search(r"view_01 <- \S*photo1.png", printed)
     (tmp_path / "cameras.json").write_text(json.dumps({"photo0": cameras["photo0"]}))
     assert main(["reconstruct", "--checkpoint", str(lift_checkpoint), "--views", *map(str, files),
                  "--cameras", str(tmp_path / "cameras.json"), "--out", str(out)]) == 2

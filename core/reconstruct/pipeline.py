@@ -47,7 +47,6 @@ class Prepared:
     tensor: torch.Tensor  # [V, 3, H, W], ImageNet-normalised
     ignored: tuple[str, ...] = ()  # views given that the model cannot take
     cameras: Optional[torch.Tensor] = None  # [V, CAMERA_DIM] for the images as resized; None: the views' table
-    given: dict[str, str] = field(default_factory=dict)  # view -> the name it was given under, where it differs
 
 
 @dataclass
@@ -62,7 +61,6 @@ class Reconstruction:
     threshold: float
     images: dict[str, LoadedImage] = field(repr=False, default_factory=dict)
     ignored: tuple[str, ...] = ()  # views given that the model cannot take (untrained, fixed-view fuser)
-    given: dict[str, str] = field(default_factory=dict)  # view -> the name it was given under, where it differs
 
     @property
     def notes(self) -> dict[str, list[str]]:
@@ -229,8 +227,7 @@ class ReconstructionPipeline:
             fitted.append(fit_camera(camera, *src.rgb.shape[:2], self.image_size, self.aspect))
             images[slot] = fit_square(src, self.image_size, self.aspect)
         tensor = normalize(torch.from_numpy(np.stack([images[v].rgb for v in slots])).permute(0, 3, 1, 2))
-        labels = dict(zip(slots, (label for label, _ in given)))
-        return Prepared(name, slots, images, tensor, (), cameras_tensor(fitted), labels)
+        return Prepared(name, slots, images, tensor, (), cameras_tensor(fitted))
 
     # The model -------------------------------------------------------------------------------
 
@@ -256,8 +253,7 @@ class ReconstructionPipeline:
         for i, p in enumerate(batch):
             # One number per view, also from fusers that weigh each voxel or channel ([B, V, ...]).
             w = None if weights is None else dict(zip(views, weights[i].reshape(len(views), -1).mean(1).tolist()))
-            out.append(Reconstruction(p.name, views, probs[i], occupancy[i], w, self.threshold, p.images, p.ignored,
-                                      p.given))
+            out.append(Reconstruction(p.name, views, probs[i], occupancy[i], w, self.threshold, p.images, p.ignored))
         return out
 
     def reconstruct(self, views: ViewsLike, name: str = "sample",
