@@ -28,10 +28,12 @@ def run_bench(args: argparse.Namespace) -> int:
 
 def register(sub) -> None:
     p = sub.add_parser("bench", help="time a pipeline against its bare encoder, in one process")
-    p.add_argument("--pipeline", default="enhanced_pix2vox")
+    p.add_argument("--pipeline", default="enhanced_pix2vox",
+                   help="the pipeline to time: a name (see `recon plugins --pipelines`) or a YAML/JSON file")
     add_set_arg(p)
-    p.add_argument("--repeats", type=int, default=7)
-    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--repeats", type=int, default=7,
+                   help="timed runs of each figure after a warm-up (training figures half as many); the median counts")
+    p.add_argument("--batch", type=int, default=8, help="samples per batch")
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto")
     p.add_argument("--threads", type=int, help="CPU threads (torch.set_num_threads); default: torch's")
     precision = p.add_mutually_exclusive_group()
@@ -45,5 +47,5 @@ def register(sub) -> None:
                    help="also time another pipeline's model on the same sample (e.g. pix2vox_a), prepared alike")
     p.add_argument("--no-train", action="store_true", help="skip the training-step figures")
     p.add_argument("--no-data", action="store_true", help="skip dataset generation and loader figures")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
     p.set_defaults(func=run_bench)

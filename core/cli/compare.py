@@ -22,6 +22,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def register(sub) -> None:
     p = sub.add_parser("compare", help="one table of the standard metrics across runs")
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN", help="run folders or report.json files")
-    p.add_argument("--format", choices=["terminal", "markdown", "csv"], default="terminal")
+    p.add_argument("--format", choices=["terminal", "markdown", "csv"], default="terminal",
+                   help="terminal: runs as columns; markdown and csv: runs as rows")
     p.add_argument("--out", type=Path, help="write the table to this file")
     p.set_defaults(func=cmd_compare)

@@ -32,5 +32,5 @@ def register(sub) -> None:
     p.add_argument("--symmetries", action=argparse.BooleanOptionalAction, default=None,
                    help="average each prediction over the views' symmetries (eval.symmetries); default: as the "
                         "pipeline says")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=cmd_evaluate)

@@ -119,11 +119,7 @@ def _train(args: argparse.Namespace):
         result = trainer.fit()
     finally:
         distributed.shutdown()
-    d.print(
-        f"{result.stopped} after {result.epochs} epochs: best val IoU {result.best_val_iou:.4f} "
-        f"(epoch {result.best_epoch + 1}), threshold {result.threshold:.3g}; "
-        f"checkpoints in {result.run.root / 'checkpoints'}"
-    )
+    d.print(result.summary())
     return trainer, result
 
 

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Annotated, Literal, Optional
 
-from pydantic import Field, field_validator
+from pydantic import AfterValidator, Field, StrictInt, field_validator, model_validator
 
 from ..contracts.geometry import VIEW_NAMES, ViewError, check_views
 from ..contracts.nodes import StageSpec, Strict
@@ -14,10 +14,29 @@ SHAPE_KINDS: tuple[str, ...] = ("cube", "sphere", "cylinder", "cone", "torus", "
 BACKGROUND_KINDS: tuple[str, ...] = ("flat", "gradient", "noise", "stripes", "checks", "texture")
 
 
+def _ordered(pair: tuple[float, float]) -> tuple[float, float]:
+    if pair[0] > pair[1]:
+        raise ValueError(f"a range (low, high) is needed, and {pair[0]} is above {pair[1]}")
+    return pair
+
+
+# (low, high) ranges of augmentation draws: factors above 0, and areas that are fractions of the image.
+FactorRange = Annotated[tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]], AfterValidator(_ordered)]
+AreaRange = Annotated[
+    tuple[Annotated[float, Field(gt=0, le=1)], Annotated[float, Field(gt=0, le=1)]], AfterValidator(_ordered)
+]
+
+
 class SplitSpec(Strict):
     train: float = Field(0.8, ge=0, le=1)
     val: float = Field(0.1, ge=0, le=1)
     test: float = Field(0.1, ge=0, le=1)
+
+    @model_validator(mode="after")
+    def _some_samples(self) -> "SplitSpec":
+        if self.train + self.val + self.test <= 0:
+            raise ValueError("the split fractions sum to 0; at least one of train, val and test must be above 0")
+        return self
 
 
 class RotationAug(Strict):
@@ -28,7 +47,7 @@ class RotationAug(Strict):
 class AffineAug(Strict):
     p: float = Field(0.0, ge=0, le=1)
     translate: float = Field(0.05, ge=0, le=0.5, description="fraction of the image size")
-    scale: tuple[float, float] = (0.9, 1.1)
+    scale: FactorRange = (0.9, 1.1)
     shear: float = Field(5.0, ge=0, le=45, description="degrees")
 
 
@@ -46,14 +65,14 @@ class ColorJitterAug(Strict):
 
 class ResizedCropAug(Strict):
     p: float = Field(0.0, ge=0, le=1)
-    scale: tuple[float, float] = (0.8, 1.0)
-    ratio: tuple[float, float] = (3 / 4, 4 / 3)
+    scale: AreaRange = (0.8, 1.0)
+    ratio: FactorRange = (3 / 4, 4 / 3)
 
 
 class ErasingAug(Strict):
     p: float = Field(0.0, ge=0, le=1)
-    scale: tuple[float, float] = (0.02, 0.1)
-    ratio: tuple[float, float] = (0.3, 3.3)
+    scale: AreaRange = (0.02, 0.1)
+    ratio: FactorRange = (0.3, 3.3)
 
 
 class SymmetryAug(Strict):
@@ -111,17 +130,17 @@ class DataSpec(Strict):
     root: Optional[Path] = Field(
         None, description="dataset folder; the synthetic source generates it there when absent"
     )
-    samples: int = Field(1000, ge=1)
-    seed: int = 0
+    samples: StrictInt = Field(1000, ge=1)
+    seed: StrictInt = Field(0, ge=0)
     resolution: Literal[16, 32, 64, 128] = 64
-    image_size: int = Field(224, ge=16, le=1024)
+    image_size: StrictInt = Field(224, ge=16, le=1024)
     views: list[str] = Field(default_factory=lambda: list(VIEW_NAMES))
     kinds: list[str] = Field(default_factory=lambda: list(SHAPE_KINDS))
     pose: Literal["none", "yaw", "any"] = "any"
-    points: int = Field(2048, ge=1)
+    points: StrictInt = Field(2048, ge=1)
     voxelizer: Literal["exact", "paper"] = "exact"
     split: SplitSpec = Field(default_factory=SplitSpec)
-    num_workers: int = Field(2, ge=0)
+    num_workers: StrictInt = Field(2, ge=0)
     augment: AugmentSpec = Field(default_factory=AugmentSpec)
 
     @field_validator("views")

@@ -168,6 +168,8 @@ def format_validation(error: ValidationError, model: type[BaseModel], unknown_wo
         elif not loc and err["type"] == "value_error":
             # A check across several settings (a model validator): its message names them.
             lines.append(f"  - {err['ctx']['error']}")
+        elif err["type"] == "value_error":  # a validator's own message, without pydantic's "Value error, "
+            lines.append(f"  - {key}: {err['ctx']['error']} (got {err['input']!r})")
         else:
             lines.append(f"  - {key}: {err['msg']} (got {err['input']!r})")
     return lines

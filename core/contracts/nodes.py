@@ -8,9 +8,10 @@ from pydantic import BaseModel, ConfigDict, Field
 
 
 class Strict(BaseModel):
-    """A section of a pipeline file, or a plugin's parameters: a typo is an error, not a default."""
+    """A section of a pipeline file, or a plugin's parameters: a typo is an error, not a default, and
+    every float is a finite number (``nan``, ``inf`` or ``1e400`` are refused, in plugins' parameters too)."""
 
-    model_config = ConfigDict(extra="forbid", protected_namespaces=())
+    model_config = ConfigDict(extra="forbid", protected_namespaces=(), allow_inf_nan=False)
 
 
 class StageSpec(Strict):

@@ -51,7 +51,8 @@ from .progress import TrainingDisplay
 
 
 class NonFiniteLoss(ReconError):
-    """The loss became NaN or infinite; the run stopped and kept its last good checkpoint."""
+    """The loss, the validation loss or the weights became NaN or infinite; the run stopped and kept
+    its last good checkpoint: a state that is not finite is never saved."""
 
 
 class Interrupted(KeyboardInterrupt):
@@ -60,6 +61,18 @@ class Interrupted(KeyboardInterrupt):
 
 # A callback sees every boundary: ``callback(event, trainer)`` with event "step" or "epoch".
 Callback = Callable[[str, "Trainer"], None]
+
+_REMEDY = "Try a lower train.lr, train.grad_clip=1.0, or train.amp=false"
+
+
+def _position(epoch: int, step: int) -> str:
+    """Where a boundary is, for the user: ``epoch`` epochs finished and ``step`` steps into the next."""
+    return f"at epoch {epoch + 1}, step {step}" if step else f"at the start of epoch {epoch + 1}"
+
+
+def counts_from_zero(state: dict[str, Any]) -> int:
+    """1 for a checkpoint of version 1, whose run state numbers epochs from 0; 0 for the current numbering."""
+    return int(state.get("version", 1) < 2)
 
 
 @dataclass
@@ -101,10 +114,18 @@ class Boundary:
 class TrainResult:
     run: RunFolder
     epochs: int  # epochs finished
-    best_epoch: int
+    best_epoch: int  # numbered from 1, as everywhere; 0 for a model with nothing to train
     best_val_iou: float
     threshold: float
     stopped: str  # "finished", "early stopping", "nothing to train"
+
+    def summary(self) -> str:
+        where = f"checkpoints in {self.run.root / 'checkpoints'}"
+        if self.stopped == "nothing to train":
+            return (f"nothing to train: val IoU {self.best_val_iou:.4f} of the model as built, threshold "
+                    f"{self.threshold:.3g}; {where}")
+        return (f"{self.stopped} after {self.epochs} epoch{'s' if self.epochs != 1 else ''}: best val IoU "
+                f"{self.best_val_iou:.4f} (epoch {self.best_epoch}), threshold {self.threshold:.3g}; {where}")
 
 
 def _sync(device: torch.device) -> None:
@@ -114,11 +135,13 @@ def _sync(device: torch.device) -> None:
 
 
 def _optional_tensorboard(run: RunFolder):
+    """A SummaryWriter into the run's tensorboard/ folder, and the line that says where or why not."""
     try:
         from torch.utils.tensorboard import SummaryWriter
-    except ImportError:  # tensorboard is optional: metrics.jsonl holds the same numbers
-        return None
-    return SummaryWriter(str(run.tensorboard))
+    except ImportError:  # an install extra: metrics.jsonl and metrics.csv hold the same numbers
+        return None, ("TensorBoard: not installed, so no event files are written (pip install 'recon[tensorboard]'); "
+                      f"{run.metrics.name} and {run.metrics_csv.name} hold the same numbers")
+    return SummaryWriter(str(run.tensorboard)), f"TensorBoard: tensorboard --logdir {run.tensorboard}"
 
 
 class Trainer:
@@ -156,11 +179,13 @@ class Trainer:
                              f"val samples; training in {fewest} process(es) needs at least {fewest} of each "
                              "(raise data.samples or the split fractions)")
         self.callbacks = list(callbacks)
-        self.display = TrainingDisplay(t.epochs, quiet=quiet or not self.dist.is_main)
-        self.epoch = self.step = 0
+        self.display = TrainingDisplay(t.epochs, quiet=quiet or not self.dist.is_main,
+                                       log=run.append_log if self.dist.is_main else None)
+        self.epoch = self.step = 0  # epochs finished, optimiser steps into the next one
         self.sums = EpochSums()
-        self.best_iou, self.best_epoch, self.since_best = -math.inf, -1, 0
+        self.best_iou, self.best_epoch, self.since_best = -math.inf, 0, 0
         self.threshold = 0.5
+        self.saved_at: Optional[str] = None  # where the run was when last.pt was written, once it is
         self.writer = None  # a tensorboard SummaryWriter while fit() runs, when tensorboard is installed
         if state is not None:
             self._load_state(state)
@@ -183,6 +208,7 @@ class Trainer:
         return Boundary(self.epoch, self.step, self.sums.to_dict(), rng, buffers, ranks)
 
     def _state(self, b: Boundary) -> dict[str, Any]:
+        """What last.pt holds: everything a resume needs to go on as if never stopped."""
         return {
             "epoch": b.epoch, "step": b.step, "sums": b.sums, "rng": b.rng,
             "optimizer": self.optimizer.state_dict(), "scheduler": self.scheduler.state_dict(),
@@ -196,9 +222,19 @@ class Trainer:
                if self.average is not None else {}),
         }
 
-    def _save(self, path: Path) -> None:
+    def _save_last(self) -> None:
         if self.dist.is_main:
-            save_checkpoint(path, spec=self.spec, model=self.kept, **self._state(self._boundary))
+            self._refuse_non_finite_weights()
+            save_checkpoint(self.run.last, spec=self.spec, model=self.kept, **self._state(self._boundary))
+            self.saved_at = _position(self._boundary.epoch, self._boundary.step)
+
+    def _save_best(self) -> None:
+        """best.pt holds what evaluation and reconstruction read, no optimiser state: a third of last.pt."""
+        if self.dist.is_main:
+            self._refuse_non_finite_weights()
+            save_checkpoint(self.run.best, spec=self.spec, model=self.kept, epoch=self.best_epoch,
+                            val_iou=self.best_iou, threshold=self.threshold, threshold_source="val-raw",
+                            data_root=str(self.data_root))
 
     def _load_state(self, state: dict) -> None:
         if self.optimizer is None or "optimizer" not in state:
@@ -224,7 +260,9 @@ class Trainer:
             self.sums = EpochSums(**state["sums"])
             best = state["best"]
             self.best_iou, self.best_epoch, self.since_best = best["val_iou"], best["epoch"], best["since"]
+            self.best_epoch += counts_from_zero(state)
             self.threshold = state["threshold"]
+            self.saved_at = _position(self.epoch, self.step)
         except (KeyError, RuntimeError, ValueError) as e:
             raise CheckpointError(f"{self.run.last} does not hold a resumable training state: {e}") from e
         ranks = state.get("rank_rng")
@@ -240,9 +278,10 @@ class Trainer:
         if self.optimizer is None:
             return self._without_training()
         t = self.cfg
-        self.writer = _optional_tensorboard(self.run) if self.dist.is_main else None
         if self.dist.is_main:
+            self.writer, note = _optional_tensorboard(self.run)
             self.display.print(precision_note(t, self.device))
+            self.display.print(note)
         stopped = "finished"
         try:
             while self.epoch < t.epochs:
@@ -255,6 +294,10 @@ class Trainer:
         except KeyboardInterrupt as e:
             self.display.close()
             raise self._interrupted() from e
+        except OSError:  # a full disk, say: the message names the file; this line says how to go on
+            self.display.close()
+            self.display.print(f"the run stopped: once that is fixed, go on with: {self._go_on()}", always=True)
+            raise
         finally:
             self.display.close()
             if self.writer is not None:
@@ -263,14 +306,13 @@ class Trainer:
         return TrainResult(self.run, self.epoch, self.best_epoch, self.best_iou, self.threshold, stopped)
 
     def _without_training(self) -> TrainResult:
-        """A model with no trainable parameter: validated once and checkpointed as it is."""
+        """A model with no trainable parameter: validated once and checkpointed as it is (epoch 0)."""
         val = self._validate()
-        self.best_iou, self.best_epoch, self.threshold = val["val_iou"], 0, val["val_threshold"]
-        for path in (self.run.best, self.run.last) if self.dist.is_main else ():
-            save_checkpoint(
-                path, spec=self.spec, model=self.model, epoch=0, threshold=self.threshold, threshold_source="val-raw"
-            )
-        self.display.print(f"nothing to train in '{self.spec.name}': val IoU {self.best_iou:.4f}")
+        self.best_iou, self.threshold = val["val_iou"], val["val_threshold"]
+        self._save_best()
+        if self.dist.is_main:
+            save_checkpoint(self.run.last, spec=self.spec, model=self.model, epoch=0, threshold=self.threshold,
+                            threshold_source="val-raw")
         self._store_val_threshold()
         return TrainResult(self.run, 0, 0, self.best_iou, self.threshold, "nothing to train")
 
@@ -320,7 +362,7 @@ class Trainer:
             world=self.dist.world,
             pin_memory=device.type == "cuda",
         )
-        self.display.start_epoch(self.epoch, windows, done=self.step)
+        self.display.start_epoch(self.epoch + 1, windows, done=self.step)
         start = time.perf_counter()
         self.model.train()
         batches = iter(loader)
@@ -345,17 +387,22 @@ class Trainer:
         self.scheduler.step()
         improved = record["val_iou"] > self.best_iou
         if improved:
-            self.best_iou, self.best_epoch, self.since_best = record["val_iou"], self.epoch, 0
+            self.best_iou, self.best_epoch, self.since_best = record["val_iou"], record["epoch"], 0
             self.threshold = record["val_threshold"]
         else:
             self.since_best += 1
-        # Logged before the checkpoint: a resume drops lines of epochs its checkpoint has not seen.
+        # Logged before the checkpoints: a resume drops lines of epochs its checkpoint has not seen.
         self._log(record)
+        if not math.isfinite(record["val_loss"]):
+            raise NonFiniteLoss(f"the val loss became {record['val_loss']} after epoch {record['epoch']}; training "
+                                f"stopped before saving it, and {self._last_good()}. {_REMEDY}")
         self.epoch, self.step, self.sums = self.epoch + 1, 0, EpochSums()
         self._boundary, self._consistent = self._mark(), True
-        self._save(self.run.last)
+        # best.pt first: last.pt's rename is the moment the epoch counts, and a resume from the
+        # one before redoes the epoch and writes the same best.pt again.
         if improved:
-            self._save(self.run.best)
+            self._save_best()
+        self._save_last()
         free_cached_memory(device)
         self.display.end_epoch(record, self.best_iou)
         self._notify("epoch")
@@ -405,17 +452,26 @@ class Trainer:
         if self.average is not None:
             self.average.update(self.model)
 
+    def _last_good(self) -> str:
+        if self.saved_at is None:
+            return "no checkpoint was written yet"
+        return f"{self.run.last} holds the last good state ({self.saved_at})"
+
     def _non_finite(self, value: float, terms: dict[str, torch.Tensor]) -> None:
         detail = ", ".join(f"{k}={float(v):.4g}" for k, v in terms.items())
-        kept = (
-            f"{self.run.last} holds the last good state (after epoch {self.epoch})"
-            if self.run.last.exists()
-            else "no checkpoint was written yet"
-        )
         raise NonFiniteLoss(
             f"the loss became {value} at epoch {self.epoch + 1}, step {self.step + 1} ({detail}); training stopped "
-            f"and {kept}. Try a lower train.lr, train.grad_clip=1.0, or train.amp=false"
+            f"and {self._last_good()}. {_REMEDY}"
         )
+
+    def _refuse_non_finite_weights(self) -> None:
+        bad = [name for name, t in self.kept.state_dict().items() if t.is_floating_point() and not t.isfinite().all()]
+        if bad:
+            raise NonFiniteLoss(
+                f"{len(bad)} weight tensor(s) of the model are not finite (the first: {bad[0]}) after epoch "
+                f"{self._boundary.epoch}, step {self._boundary.step}; they were not saved, and {self._last_good()}. "
+                f"{_REMEDY}"
+            )
 
     def _validate(self) -> dict[str, Any]:
         """Val loss, and the IoU and accuracy of the raw output at the best threshold of the sweep
@@ -479,7 +535,7 @@ class Trainer:
     def _record(self, val: dict[str, Any], train_seconds: float) -> dict[str, Any]:
         s = self.sums
         return {
-            "epoch": self.epoch,
+            "epoch": self.epoch + 1,
             "loss": s.loss / s.batches,
             "terms": {k: v / s.batches for k, v in s.terms.items()},
             **val,
@@ -513,6 +569,12 @@ class Trainer:
         for callback in self.callbacks:
             callback(event, self)
 
+    def _go_on(self) -> str:
+        """The command that continues this run from what is on disk."""
+        if self.saved_at is not None:
+            return f"recon train --resume {self.run.root}"
+        return f"recon train {self.run.pipeline} --out {self.run.root}"
+
     def _interrupted(self) -> Interrupted:
         if self._consistent:
             b = self._boundary
@@ -520,14 +582,13 @@ class Trainer:
             with torch.no_grad():
                 for name, buf in self.model.named_buffers():
                     buf.copy_(b.buffers[name])
-            self._save(self.run.last)
-            where = f"epoch {b.epoch + 1}, step {b.step}" if b.step else f"the start of epoch {b.epoch + 1}"
-            message = f"interrupted: saved {self.run.last} at {where}"
+            self._save_last()
+            message = f"interrupted: saved {self.run.last} {self.saved_at}"
         else:
             message = f"interrupted during an optimiser step; {self.run.last} keeps the state before it"
-        message += f". Resume with: recon train --resume {self.run.root}"
-        if self.dist.is_main:  # even when quiet: the user must know how to go on
-            self.display.console.print(message, highlight=False)
+        message += f". {'Resume' if self.saved_at else 'Start it again'} with: {self._go_on()}"
+        if self.dist.is_main:
+            self.display.print(message, always=True)  # even when quiet: the user must know how to go on
         return Interrupted(message)
 
 
@@ -541,26 +602,35 @@ def start(
 ) -> Trainer:
     """A trainer for a fresh run in ``out`` (default ``runs/<pipeline>-<time>``)."""
 
-    def new_folder() -> Path:
+    def new_folder() -> tuple[Path, list[str]]:
         run = RunFolder.new(out, spec.name)
-        run.pipeline.write_text(dump_pipeline(spec))
-        return run.root
+        cleared = run.clear_unfinished()
+        run.write_pipeline(dump_pipeline(spec))
+        return run.root, cleared
 
     # Rank 0 names the folder: the processes' clocks may disagree on the second in the default name.
-    run = RunFolder(distributed.main_first(new_folder, distributed.setup(spec.train.device)))
-    return Trainer(spec, data_root, run, quiet=quiet, callbacks=callbacks)
+    root, cleared = distributed.main_first(new_folder, distributed.setup(spec.train.device))
+    trainer = Trainer(spec, data_root, RunFolder(root), quiet=quiet, callbacks=callbacks)
+    if cleared:
+        trainer.display.print(f"{root} held a run stopped before its first checkpoint: started again from nothing "
+                              f"(removed {', '.join(cleared)})")
+    return trainer
 
 
 def resume(
     run_dir: str | Path, data_root: Path | None = None, *, quiet: bool = False, callbacks: Sequence[Callback] = ()
 ) -> Trainer:
-    """A trainer that continues the run in ``run_dir`` from its ``last.pt``, as if never stopped."""
-    from ..run.datasets import dataset_root
+    """A trainer that continues the run in ``run_dir`` from its ``last.pt``, as if never stopped, on
+    its dataset (or ``data_root``), checked against the run's pipeline as `recon run` checks it."""
+    from ..run.datasets import dataset_root, ensure_dataset
 
     run = RunFolder.existing(run_dir, need="last")
     state = read_checkpoint(run.last)
     spec = stored_pipeline(state, run.last)
-    if distributed.setup(spec.train.device).is_main:
-        run.keep_metrics_before(state["epoch"])
+    dist = distributed.setup(spec.train.device)
     root = Path(data_root) if data_root is not None else Path(state.get("data_root") or dataset_root(spec))
+    root = distributed.main_first(lambda: ensure_dataset(spec, root, progress=not quiet), dist)
+    if dist.is_main:
+        run.remove_temporary()
+        run.keep_metrics_through(state["epoch"], from_zero=bool(counts_from_zero(state)))
     return Trainer(spec, root, run, state=state, quiet=quiet, callbacks=callbacks)

@@ -7,7 +7,6 @@ import base64
 import html
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -16,6 +15,7 @@ from plotly.subplots import make_subplots
 
 from ..data import layout
 from ..outputs.viewer import voxel_figure, write_html
+from ..run.files import json_safe, write_text_atomically
 
 # The metrics every table shows, in order, with their labels (and units where they have one).
 STANDARD_METRICS: tuple[tuple[str, str], ...] = (
@@ -34,21 +34,9 @@ STANDARD_METRICS: tuple[tuple[str, str], ...] = (
 )
 
 
-def _finite(x: Any) -> Any:
-    """JSON has no NaN: undefined values (a Chamfer distance with one empty grid) become null."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
-    return x
-
-
 def write_json(report: dict[str, Any], path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(_finite(report), indent=2) + "\n")
-    os.replace(tmp, path)
+    """JSON has no NaN: undefined values (a Chamfer distance with one empty grid) become null."""
+    write_text_atomically(path, json.dumps(json_safe(report), indent=2) + "\n")
 
 
 def _fmt(value: Any) -> str:
@@ -73,7 +61,7 @@ def _metrics_table(report: dict[str, Any]) -> str:
 
 
 def _curves(records: Sequence[dict[str, Any]]) -> go.Figure:
-    epochs = [r["epoch"] + 1 for r in records]
+    epochs = [r["epoch"] for r in records]
     fig = make_subplots(rows=1, cols=3, subplot_titles=("loss", "loss terms (train)", "validation"))
     fig.add_trace(go.Scatter(x=epochs, y=[r["loss"] for r in records], name="train loss"), row=1, col=1)
     fig.add_trace(go.Scatter(x=epochs, y=[r["val_loss"] for r in records], name="val loss"), row=1, col=1)

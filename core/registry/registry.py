@@ -28,7 +28,8 @@ STRICT_ENV = "RECON_STRICT_PLUGINS"
 DISABLE_AUTOLOAD_ENV = "RECON_DISABLE_PLUGIN_AUTOLOAD"
 
 
-def _recon_version() -> str:
+def recon_version() -> str:
+    """recon's version as installed (its distribution's metadata)."""
     try:
         return metadata.version("recon")
     except metadata.PackageNotFoundError:
@@ -209,7 +210,7 @@ def discover(autoload: bool | None = None) -> Registry:
     """Build a fresh registry from the built-ins and, unless disabled, the entry points."""
     pm = pluggy.PluginManager(hookspecs.PROJECT)
     pm.add_hookspecs(hookspecs)
-    recon_source = Source("recon", _recon_version())
+    recon_source = Source("recon", recon_version())
     sources: dict[str, Source] = {}
     for module_name in BUILTIN_PLUGINS:
         pm.register(importlib.import_module(module_name), name=module_name)

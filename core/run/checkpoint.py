@@ -8,10 +8,8 @@ the model, and the plugin versions it was made with.
 
 from __future__ import annotations
 
-import os
 import pickle
 import random
-import tempfile
 from pathlib import Path
 from typing import Any, Optional
 
@@ -24,9 +22,13 @@ from ..contracts.errors import CheckpointError, ReconError
 from ..model.builder import build_model
 from ..model.reconstructor import Reconstructor
 from ..registry import get_registry
+from .files import write_atomically
 
 FORMAT = "recon-checkpoint"
-VERSION = 1
+# 2: epochs are numbered from 1 in a run's state ("best" epoch) as on screen and in metrics.jsonl; 1 counted from 0.
+VERSION = 2
+# What a checkpoint cannot do without: the pipeline that rebuilds the model, and its weights.
+REQUIRED = ("pipeline", "model")
 
 
 def plugin_versions(spec: PipelineSpec) -> dict[str, str]:
@@ -78,21 +80,28 @@ def save_checkpoint(path: str | Path, *, spec: PipelineSpec, model: torch.nn.Mod
 
 
 def _atomic_save(payload: dict[str, Any], path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    write_atomically(path, lambda f: torch.save(payload, f))
+
+
+def _not_a_file(path: Path) -> CheckpointError:
+    if not path.is_dir():
+        return CheckpointError(f"checkpoint {path} does not exist")
+    # A run folder, or its checkpoints/ folder: name what would be right.
+    inside = sorted(path.glob("*.pt")) or sorted(path.glob("checkpoints/*.pt"))
+    if not inside:
+        return CheckpointError(f"checkpoint {path} is a folder, not a checkpoint file, and holds no checkpoint (*.pt)")
+    best = [p for p in inside if p.name == "best.pt"]
+    return CheckpointError(
+        f"checkpoint {path} is a folder, not a checkpoint file; the checkpoints in it: {', '.join(map(str, inside))}"
+        + (f" (give the file, e.g. {best[0]}: best.pt holds the weights a run kept)" if best else "")
+    )
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
     """Load a checkpoint's dict on the CPU, refusing anything that is not a recon checkpoint."""
     path = Path(path)
     if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist")
+        raise _not_a_file(path)
     with path.open("rb") as f:
         magic = f.read(4)
     # torch.save writes a zip archive; older ones a bare pickle (protocol 2+ starts with 0x80).
@@ -111,6 +120,13 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         raise CheckpointError(f"{path} is not a recon checkpoint (no '{FORMAT}' marker)")
     if payload.get("version", 0) > VERSION:
         raise CheckpointError(f"{path} was written by a newer recon (checkpoint version {payload['version']})")
+    missing = [key for key in REQUIRED if not isinstance(payload.get(key), dict)]
+    if missing:
+        raise CheckpointError(
+            f"{path} has recon's checkpoint marker but no {' and no '.join(repr(k) for k in missing)} entry "
+            f"(it holds {', '.join(map(repr, payload)) or 'nothing'}): it is damaged or was not written by recon; "
+            "a checkpoint needs the pipeline and the model's weights"
+        )
     return payload
 
 

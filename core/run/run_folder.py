@@ -1,26 +1,37 @@
-"""The folder of one training run and what lives in it.
+"""The folder of one training run and what lives in it (docs/runs.md).
 
 ```
 RUN/
-  pipeline.yaml          the resolved pipeline, every parameter spelled out
-  metrics.jsonl          one JSON line per finished epoch
-  checkpoints/last.pt    the state after the last finished step (what --resume reads)
-  checkpoints/best.pt    the weights with the best validation IoU (what evaluate reads)
-  tensorboard/           scalars, when tensorboard is installed
+  pipeline.yaml          the resolved pipeline, every parameter spelled out (written first)
+  metrics.jsonl          one JSON line per finished epoch, epochs numbered from 1
+  metrics.csv            the same numbers as a table
+  train.log              what the terminal showed, with the time of each line
+  checkpoints/best.pt    the weights with the best validation IoU: what evaluate and reconstruct read
+  checkpoints/last.pt    the whole training state after the last finished epoch: what --resume reads
+  tensorboard/           scalars, when tensorboard is installed (pip install 'recon[tensorboard]')
   report.json, report.html, predictions.npz   written by `recon evaluate`
 ```
+
+The order of the writes makes every moment of a run resumable or restartable: each file is
+written whole (:mod:`.files`), an epoch's metrics line and ``best.pt`` come before ``last.pt``,
+and the rename of ``last.pt`` is the moment its epoch counts. A folder with ``pipeline.yaml`` but
+no ``last.pt`` is a run stopped before its first checkpoint, and starts again from nothing.
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
 
 from ..contracts.errors import CheckpointError
+from .files import json_safe, naming, temporary, write_text_atomically
 
 
 @dataclass(frozen=True)
@@ -34,6 +45,14 @@ class RunFolder:
     @property
     def metrics(self) -> Path:
         return self.root / "metrics.jsonl"
+
+    @property
+    def metrics_csv(self) -> Path:
+        return self.root / "metrics.csv"
+
+    @property
+    def train_log(self) -> Path:
+        return self.root / "train.log"
 
     @property
     def last(self) -> Path:
@@ -59,18 +78,56 @@ class RunFolder:
     def predictions(self) -> Path:
         return self.root / "predictions.npz"
 
+    @property
+    def unfinished(self) -> bool:
+        """A run that recon started (its pipeline.yaml is written first) and that never saved last.pt."""
+        return self.pipeline.is_file() and not self.last.exists()
+
     @classmethod
     def new(cls, out: Optional[str | os.PathLike], pipeline_name: str) -> "RunFolder":
-        """A fresh run folder: ``out``, or ``runs/<pipeline>-<date>-<time>``; never one that holds a run."""
+        """A folder for a fresh run: ``out``, or ``runs/<pipeline>-<date>-<time>``; never one that holds a
+        run with a checkpoint. One stopped before its first checkpoint is taken: see :meth:`clear_unfinished`."""
         root = Path(out) if out else Path("runs") / f"{pipeline_name}-{time.strftime('%Y%m%d-%H%M%S')}"
         run = cls(root)
-        if run.last.exists() or run.metrics.exists():
+        if run.last.exists():
             raise CheckpointError(
                 f"{root} already holds a training run; continue it with --resume {root}, "
                 "or choose another folder with --out"
             )
+        if run.metrics.exists() and not run.pipeline.exists():
+            raise CheckpointError(
+                f"{root} holds a metrics.jsonl but no pipeline.yaml: it is not a run folder recon wrote; "
+                "choose another folder with --out"
+            )
         root.mkdir(parents=True, exist_ok=True)
         return run
+
+    def clear_unfinished(self) -> list[str]:
+        """Remove what a run stopped before its first checkpoint left (the files recon writes there,
+        nothing else; train.log goes on), so it starts again from nothing. Returns what was removed."""
+        removed = self.remove_temporary()
+        if not self.unfinished:
+            return removed
+        for path in (self.metrics, self.metrics_csv, self.best):
+            if path.exists():
+                path.unlink()
+                removed.append(str(path.relative_to(self.root)))
+        if self.tensorboard.is_dir():
+            shutil.rmtree(self.tensorboard)
+            removed.append(self.tensorboard.name + "/")
+        return removed
+
+    def remove_temporary(self) -> list[str]:
+        """Remove the temporary files of writes that never finished (a kill -9 in the middle of one),
+        the random ``.NAME.*.tmp`` names of earlier versions' checkpoints too."""
+        stale = [temporary(p) for p in (self.pipeline, self.metrics, self.metrics_csv, self.last, self.best)]
+        stale += [p for name in ("last.pt", "best.pt") for p in self.last.parent.glob(f".{name}.*.tmp")]
+        removed = []
+        for path in stale:
+            if path.exists():
+                path.unlink()
+                removed.append(str(path.relative_to(self.root)))
+        return removed
 
     @classmethod
     def existing(cls, path: str | os.PathLike, need: str = "last") -> "RunFolder":
@@ -79,12 +136,25 @@ class RunFolder:
         if not run.root.is_dir():
             raise CheckpointError(f"run folder {run.root} does not exist")
         ckpt = getattr(run, need)
-        if not ckpt.is_file():
+        if ckpt.is_file():
+            return run
+        if run.unfinished:
             raise CheckpointError(
-                f"{run.root} is not a training run: {ckpt.relative_to(run.root)} is missing "
-                "(a run folder is what `recon train --out RUN` writes)"
+                f"{run.root} holds a run stopped before its first checkpoint ({ckpt.relative_to(run.root)} is "
+                f"missing): there is nothing to resume; start it again with `recon train {run.pipeline} "
+                f"--out {run.root}`"
             )
-        return run
+        raise CheckpointError(
+            f"{run.root} is not a training run: {ckpt.relative_to(run.root)} is missing "
+            "(a run folder is what `recon train --out RUN` writes)"
+        )
+
+    def write_pipeline(self, text: str) -> None:
+        write_text_atomically(self.pipeline, text)
+
+    def append_log(self, line: str) -> None:
+        with naming(self.train_log), self.train_log.open("a", encoding="utf-8") as f:
+            f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')}  {line}\n")
 
     def read_metrics(self) -> list[dict[str, Any]]:
         if not self.metrics.is_file():
@@ -92,12 +162,37 @@ class RunFolder:
         return [json.loads(line) for line in self.metrics.read_text().splitlines() if line.strip()]
 
     def append_metrics(self, record: dict[str, Any]) -> None:
-        with self.metrics.open("a") as f:
-            f.write(json.dumps(record) + "\n")
+        """Add an epoch's line; metrics.jsonl and metrics.csv are written whole, so neither is ever half a line."""
+        self._write_metrics(self.read_metrics() + [json_safe(record)])
 
-    def keep_metrics_before(self, epoch: int) -> None:
-        """Drop the lines of epochs from ``epoch`` on: a resumed run writes them again."""
-        kept = [r for r in self.read_metrics() if r["epoch"] < epoch]
-        tmp = self.metrics.with_suffix(".tmp")
-        tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
-        os.replace(tmp, self.metrics)
+    def keep_metrics_through(self, epoch: int, from_zero: bool = False) -> None:
+        """Keep the lines of epochs 1 to ``epoch``: a resumed run writes the later ones again.
+        ``from_zero``: the lines count epochs from 0 (a run of checkpoint version 1), renumbered here."""
+        shift = 1 if from_zero else 0
+        kept = [{**r, "epoch": r["epoch"] + shift} for r in self.read_metrics() if r["epoch"] + shift <= epoch]
+        self._write_metrics(kept)
+
+    def _write_metrics(self, records: list[dict[str, Any]]) -> None:
+        write_text_atomically(self.metrics, "".join(json.dumps(r, allow_nan=False) + "\n" for r in records))
+        write_text_atomically(self.metrics_csv, _csv(records))
+
+
+def _flat(record: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"terms": {"bce": 0.3}}`` as ``{"terms.bce": 0.3}``."""
+    out = {}
+    for key, value in record.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = value
+    return out
+
+
+def _csv(records: list[dict[str, Any]]) -> str:
+    rows = [_flat(r) for r in records]
+    columns = list(dict.fromkeys(key for row in rows for key in row))
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, columns, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()
