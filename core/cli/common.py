@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from rich.console import Console
+from rich.markup import escape
 
 console = Console()
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -37,5 +38,8 @@ def print_evaluation(written, quiet: bool) -> None:
         f"voxel accuracy {m['voxel_accuracy']:.4f}, F-Score@1% {m['fscore_1pct']:.4f}, "
         f"Chamfer L1 {m['chamfer_l1']:.4f} (unit cube)\n"
         f"report: {written.json} and {written.html}"
-        + (f"; predictions: {written.predictions}" if written.predictions else "")
+        + (f"; predictions: {written.predictions}" if written.predictions else ""),
+        markup=False,
     )
+    for warning in r.get("warnings", []):
+        err_console.print(f"[bold yellow]warning:[/bold yellow] {escape(warning)}")

@@ -255,6 +255,20 @@ def load_pipeline_dict(raw: dict[str, Any], origin: str = "<pipeline>") -> Pipel
     return validate_pipeline(copy.deepcopy(raw), origin)
 
 
+def key_paths(node: Any, prefix: str = "") -> dict[str, Any]:
+    """A nested mapping as ``{key.path: value}``, the paths ``--set`` takes: mappings are walked, and
+    lists of mappings by index (``postproc.0.params.sigma``); other lists are values."""
+    items = node.items() if isinstance(node, dict) else enumerate(node)
+    out: dict[str, Any] = {}
+    for key, value in items:
+        path = f"{prefix}{key}"
+        if isinstance(value, dict) or (isinstance(value, list) and value and all(isinstance(v, dict) for v in value)):
+            out.update(key_paths(value, path + "."))
+        else:
+            out[path] = value
+    return out
+
+
 def dump_pipeline(spec: PipelineSpec) -> str:
     """The resolved pipeline as YAML, every parameter spelled out."""
     return yaml.safe_dump(spec.model_dump(mode="json"), sort_keys=False)

@@ -81,6 +81,26 @@ def _summary(acc: MetricAccumulator, threshold: float) -> dict[str, Any]:
     return {**acc.compute(), "threshold": threshold}
 
 
+# A model whose IoU is this close to a constant predictor's does no better than it: no result.
+NEAR_TRIVIAL = 0.02
+
+
+def trivial_warnings(metrics: dict[str, Any], trivial: dict[str, dict[str, float]]) -> list[str]:
+    """What to tell the user when the model predicts (nearly) every voxel occupied, or empty."""
+    (_, fp), (_, tp) = metrics["confusion"]
+    marked = (fp + tp) / max(sum(map(sum, metrics["confusion"])), 1)
+    warnings = []
+    for name, what in (("all_full", "occupied"), ("all_empty", "empty")):
+        theirs = trivial[name]["iou"]
+        if abs(metrics["iou"] - theirs) <= NEAR_TRIVIAL:
+            warnings.append(
+                f"the model's IoU {metrics['iou']:.4f} is within {NEAR_TRIVIAL} of the {name.replace('_', '-')} "
+                f"predictor's ({theirs:.4f}): it does no better than calling every voxel {what} (it marks "
+                f"{marked:.1%} of the voxels occupied); an undertrained model, not a result"
+            )
+    return warnings
+
+
 class ExamplePicker:
     """The first sample of each shape kind, then the next ones, until ``count`` are kept."""
 
@@ -160,6 +180,7 @@ def evaluate(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: tor
             for name, v in trivial.items()
         },
     }
+    report["warnings"] = trivial_warnings(metrics, report["trivial"])
     report["seconds"] = time.perf_counter() - start
     return Evaluation(
         report, ids,
@@ -250,7 +271,8 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
     result = evaluate(model, spec, root, device, split=split, threshold=chosen["threshold"],
                       keep_predictions=save_predictions)
     report = {"pipeline": spec.name, "checkpoint": str(checkpoint), "run": str(run.root) if run else None,
-              "dataset": str(root), "epoch": payload.get("epoch"), "threshold_info": chosen, **result.report}
+              "dataset": str(root), "epoch": payload.get("epoch"), "threshold_info": chosen, **result.report,
+              "settings": spec.model_dump(mode="json")}  # what `recon compare` sets side by side
     json_path, html_path, pred_path = output_paths(out, split)
     write_json(report, json_path)
     write_html_report(report, run.read_metrics() if run else [], result.examples, root, spec.data.views, html_path)

@@ -125,6 +125,7 @@ td:first-child, th:first-child { text-align: left; }
 .views { display: flex; gap: 0.5em; }
 .views img { width: 128px; height: 128px; image-rendering: pixelated; }
 figure { margin: 0; text-align: center; }
+.warning { background: #fff3cd; border: 1px solid #e0b000; padding: 0.5em 0.8em; }
 </style>"""
 
 
@@ -145,6 +146,7 @@ def write_html_report(
         f"<p>{report['samples']} samples of {html.escape(str(data_root))}; threshold {t['threshold']:.3g} "
         f"({'chosen on the validation split' if t['source'] == 'val' else 'declared in the pipeline'}); "
         f"checkpoint {html.escape(str(report.get('checkpoint', '')))}</p>",
+        *(f'<p class="warning"><b>warning:</b> {html.escape(w)}</p>' for w in report.get("warnings", [])),
         "<h2>metrics</h2>",
         _metrics_table(report),
         "<h2>threshold sweep (mean IoU)</h2>",

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
 
+from ..config.loader import key_paths
 from ..contracts.errors import CheckpointError
 from .files import json_safe, naming, temporary, write_text_atomically
 
@@ -177,19 +178,8 @@ class RunFolder:
         write_text_atomically(self.metrics_csv, _csv(records))
 
 
-def _flat(record: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"terms": {"bce": 0.3}}`` as ``{"terms.bce": 0.3}``."""
-    out = {}
-    for key, value in record.items():
-        if isinstance(value, dict):
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[prefix + key] = value
-    return out
-
-
 def _csv(records: list[dict[str, Any]]) -> str:
-    rows = [_flat(r) for r in records]
+    rows = [key_paths(r) for r in records]
     columns = list(dict.fromkeys(key for row in rows for key in row))
     buf = io.StringIO()
     writer = csv.DictWriter(buf, columns, lineterminator="\n")
