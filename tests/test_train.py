@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 import torch
@@ -12,7 +13,7 @@ from recon.core.cli import main
 from recon.core.engine.train import Interrupted, NonFiniteLoss, resume, start
 from recon.core.run.checkpoint import read_checkpoint
 
-from support import TINY, tiny_spec
+from support import TINY, make_dataset, tiny_spec
 
 TIMING = {"seconds", "samples_per_s", "time_data", "time_forward", "time_backward", "time_val"}
 
@@ -106,12 +107,71 @@ def test_early_stopping_ends_the_run(tmp_path, tiny_data):
     validate = trainer._validate
     trainer._validate = lambda: {**validate(), "val_iou": 0.5}  # never better after the first epoch
     result = trainer.fit()
-    assert result.stopped == "early stopping" and result.epochs == 2 and result.best_epoch == 0
+    assert result.stopped == "early stopping" and result.epochs == 2 and result.best_epoch == 1
 
 
 def _cli_error(argv, capsys) -> str:
     assert main(argv) == 2
     return capsys.readouterr().err
+
+
+def _sets(overrides) -> list[str]:
+    return [a for s in overrides for a in ("--set", s)]
+
+
+def _strict_json(line: str) -> dict:
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+    return json.loads(line, parse_constant=refuse)
+
+
+def test_case_3_blown_up_weights_are_never_saved(tmp_path, tiny_data, capsys):
+    run = tmp_path / "run"
+    err = _cli_error(["train", "enhanced_pix2vox_cpu", "--data", str(tiny_data), "--out", str(run),
+                      *_sets(TINY + ["train.lr=1e30", "train.max_steps_per_epoch=1"])], capsys)
+    assert "error: the val loss became nan after epoch 1; training stopped before saving it, and no checkpoint " \
+           "was written yet. Try a lower train.lr" in err
+    assert not (run / "checkpoints" / "last.pt").exists() and not (run / "checkpoints" / "best.pt").exists()
+    records = [_strict_json(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in records] == [1] and records[0]["val_loss"] is None  # JSON's null, not a bare NaN
+    # Nothing was kept, so the folder starts again as a new run would.
+    assert main(["train", str(run / "pipeline.yaml"), "--data", str(tiny_data), "--out", str(run), "--quiet",
+                 "--set", "train.lr=0.001"]) == 0
+
+
+def test_case_3_weights_that_are_not_finite_are_not_saved_at_an_interruption(tmp_path, tiny_data):
+    def poison_then_interrupt(event, trainer):
+        if event == "step" and trainer.epoch == 1:
+            with torch.no_grad():
+                next(trainer.model.decoder.parameters()).fill_(float("inf"))
+            raise KeyboardInterrupt
+
+    trainer = start(tiny_spec(), tiny_data, tmp_path / "run", quiet=True, callbacks=[poison_then_interrupt])
+    with pytest.raises(NonFiniteLoss, match=r"weight tensor\(s\) of the model are not finite .* they were not saved, "
+                                            r"and .*last.pt holds the last good state \(at the start of epoch 2\)"):
+        trainer.fit()
+    last = read_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
+    assert last["epoch"] == 1 and last["step"] == 0
+    assert all(torch.isfinite(v).all() for v in last["model"].values() if v.is_floating_point())
+
+
+def test_case_7_resume_on_another_dataset_is_checked_as_run_checks_it(tmp_path, tiny_run, capsys):
+    run = shutil.copytree(tiny_run, tmp_path / "run")
+    other = make_dataset(tmp_path / "other")  # 32^3 grids, not the 16^3 of the run's pipeline
+    before = (run / "metrics.jsonl").read_text()
+    err = _cli_error(["train", "--resume", str(run), "--data", str(other)], capsys)
+    assert f"dataset {other} does not match the pipeline's data section: its grids are" in err
+    assert "the pipeline's data.resolution is 16. Point --data at a dataset made with these settings" in err
+    assert (run / "metrics.jsonl").read_text() == before
+
+
+def test_case_13a_a_pipeline_with_nothing_to_train_says_so(tmp_path, tiny_data, capsys):
+    data = ["data.resolution=16", "data.image_size=32", "data.samples=24", "data.points=64", "data.num_workers=0",
+            "data.split={train: 0.5, val: 0.25, test: 0.25}", "train.device=cpu", "eval.batch_size=4"]
+    assert main(["train", "visual_hull", "--data", str(tiny_data), "--out", str(tmp_path / "hull"), *_sets(data)]) == 0
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith("nothing to train: val IoU 0.") and "of the model as built, threshold 0.5" in last
+    assert "epoch" not in last
 
 
 def test_cli_errors_are_clear(tmp_path, tiny_data, tiny_run, capsys):
