@@ -35,6 +35,13 @@ def tiny_spec(*extra: str):
     return load_pipeline("enhanced_pix2vox_cpu", TINY + list(extra))
 
 
+# The visual hull (nothing to train) on the tiny dataset.
+TINY_HULL = [
+    "data.resolution=16", "data.image_size=32", "data.samples=24", "data.points=64", "data.num_workers=0",
+    "data.split={train: 0.5, val: 0.25, test: 0.25}", "train.device=cpu", "eval.batch_size=4",
+]
+
+
 # An untrained CPU-pipeline model at 32 px and 32^3, for the reconstruction and serve tests.
 UNTRAINED = [
     "data.image_size=32", "data.resolution=32", "model.decoder.params.resolution=32",

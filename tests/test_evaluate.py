@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
+import html
 import json
 
 import numpy as np
 import pytest
+import yaml
 
+from recon.core import build_model, load_pipeline
 from recon.core.cli import main
 from recon.core.data import layout
 from recon.core.evaluation import evaluate as ev
 from recon.core.evaluation.metrics import iou
 from recon.core.evaluation.thresholds import choose_threshold
+from recon.core.run.checkpoint import save_checkpoint
+
+from support import TINY_HULL
 
 REQUIRED = ("iou", "voxel_accuracy", "chamfer_l1", "chamfer_l2", "fscore_1pct", "precision_occupied",
             "recall_occupied", "f1_occupied", "confusion", "per_kind", "threshold", "samples")
@@ -115,3 +121,35 @@ def test_symmetries_need_the_tables_views():
     spec = spec.model_copy(update={"data": spec.data.model_copy(update={"views": ["front", "r2n2_00"]})})
     with pytest.raises(ev.PipelineError, match="eval.symmetries: view 'r2n2_00' has no camera .* set it to false"):
         ev.turns(spec)
+
+
+def test_near_trivial_models_are_named_so():
+    confusion = [[0, 900], [0, 100]]  # every voxel called occupied: 10% of them are
+    metrics = {"iou": 0.105, "confusion": confusion}
+    trivial = {"all_full": {"iou": 0.100}, "all_empty": {"iou": 0.0}}
+    [warning] = ev.trivial_warnings(metrics, trivial)
+    assert warning == ("the model's IoU 0.1050 is within 0.02 of the all-full predictor's (0.1000): it does no "
+                       "better than calling every voxel occupied (it marks 100.0% of the voxels occupied); an "
+                       "undertrained model, not a result")
+    assert ev.trivial_warnings({"iou": 0.5, "confusion": confusion}, trivial) == []
+    [empty] = ev.trivial_warnings({"iou": 0.01, "confusion": [[1000, 0], [100, 0]]}, trivial)
+    assert "of the all-empty predictor's (0.0000): it does no better than calling every voxel empty (it marks " \
+           "0.0% of the voxels occupied)" in empty
+
+
+def test_a_model_that_calls_every_voxel_occupied_is_warned_of_everywhere(tmp_path, tiny_data, capsys):
+    # The visual hull's decoder with its level below every value: every voxel occupied.
+    spec = load_pipeline("visual_hull", TINY_HULL + ["model.decoder.params.level=-1"])
+    checkpoint = save_checkpoint(tmp_path / "full.pt", spec=spec, model=build_model(spec), data_root=str(tiny_data))
+    assert main(["evaluate", "--checkpoint", str(checkpoint)]) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["metrics"]["iou"] == report["trivial"]["all_full"]["iou"]
+    [warning] = report["warnings"]
+    assert "within 0.02 of the all-full predictor's" in warning and "it marks 100.0% of the voxels occupied" in warning
+    assert f"<b>warning:</b> {html.escape(warning)}" in (tmp_path / "report.html").read_text()
+    assert f"warning: {warning}" in " ".join(capsys.readouterr().err.split())
+
+
+def test_report_json_holds_the_resolved_pipeline(evaluated, tiny_run):
+    report = json.loads((evaluated / "report.json").read_text())
+    assert report["settings"] == yaml.safe_load((tiny_run / "pipeline.yaml").read_text())

@@ -13,7 +13,7 @@ from recon.core.cli import main
 from recon.core.engine.train import Interrupted, NonFiniteLoss, resume, start
 from recon.core.run.checkpoint import read_checkpoint
 
-from support import TINY, make_dataset, tiny_spec
+from support import TINY, TINY_HULL, make_dataset, tiny_spec
 
 TIMING = {"seconds", "samples_per_s", "time_data", "time_forward", "time_backward", "time_val"}
 
@@ -166,9 +166,8 @@ def test_case_7_resume_on_another_dataset_is_checked_as_run_checks_it(tmp_path, 
 
 
 def test_case_13a_a_pipeline_with_nothing_to_train_says_so(tmp_path, tiny_data, capsys):
-    data = ["data.resolution=16", "data.image_size=32", "data.samples=24", "data.points=64", "data.num_workers=0",
-            "data.split={train: 0.5, val: 0.25, test: 0.25}", "train.device=cpu", "eval.batch_size=4"]
-    assert main(["train", "visual_hull", "--data", str(tiny_data), "--out", str(tmp_path / "hull"), *_sets(data)]) == 0
+    assert main(["train", "visual_hull", "--data", str(tiny_data), "--out", str(tmp_path / "hull"),
+                 *_sets(TINY_HULL)]) == 0
     last = capsys.readouterr().err.strip().splitlines()[-1]
     assert last.startswith("nothing to train: val IoU 0.") and "of the model as built, threshold 0.5" in last
     assert "epoch" not in last
