@@ -32,6 +32,7 @@ from ..evaluation.metrics import binarize, classification_scores, confusion_matr
 from ..evaluation.thresholds import ThresholdSweep, choose_threshold
 from ..model.builder import build_loss, build_model
 from ..run.checkpoint import (
+    counts_from_zero,
     read_checkpoint,
     rng_state,
     save_checkpoint,
@@ -68,11 +69,6 @@ _REMEDY = "Try a lower train.lr, train.grad_clip=1.0, or train.amp=false"
 def _position(epoch: int, step: int) -> str:
     """Where a boundary is, for the user: ``epoch`` epochs finished and ``step`` steps into the next."""
     return f"at epoch {epoch + 1}, step {step}" if step else f"at the start of epoch {epoch + 1}"
-
-
-def counts_from_zero(state: dict[str, Any]) -> int:
-    """1 for a checkpoint of version 1, whose run state numbers epochs from 0; 0 for the current numbering."""
-    return int(state.get("version", 1) < 2)
 
 
 @dataclass
@@ -632,5 +628,5 @@ def resume(
     root = distributed.main_first(lambda: ensure_dataset(spec, root, progress=not quiet), dist)
     if dist.is_main:
         run.remove_temporary()
-        run.keep_metrics_through(state["epoch"], from_zero=bool(counts_from_zero(state)))
+        run.keep_metrics_through(state["epoch"])
     return Trainer(spec, root, run, state=state, quiet=quiet, callbacks=callbacks)

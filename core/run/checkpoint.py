@@ -130,6 +130,12 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     return payload
 
 
+def counts_from_zero(payload: dict[str, Any]) -> int:
+    """1 for a checkpoint of version 1, whose run (its state, its metrics.jsonl) numbers epochs from 0;
+    0 for one that numbers them from 1, as the screen does."""
+    return int(payload.get("version", 1) < 2)
+
+
 def stored_pipeline(payload: dict[str, Any], path: str | Path) -> PipelineSpec:
     """The pipeline a checkpoint was made with."""
     return load_pipeline_dict(payload["pipeline"], origin=f"the pipeline stored in {path}")

@@ -158,20 +158,20 @@ class RunFolder:
             f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')}  {line}\n")
 
     def read_metrics(self) -> list[dict[str, Any]]:
+        """The epochs' lines, numbered from 1: those of runs before checkpoint version 2 counted from 0."""
         if not self.metrics.is_file():
             return []
-        return [json.loads(line) for line in self.metrics.read_text().splitlines() if line.strip()]
+        records = [json.loads(line) for line in self.metrics.read_text().splitlines() if line.strip()]
+        shift = 1 if records and records[0]["epoch"] == 0 else 0
+        return [{**r, "epoch": r["epoch"] + shift} for r in records]
 
     def append_metrics(self, record: dict[str, Any]) -> None:
         """Add an epoch's line; metrics.jsonl and metrics.csv are written whole, so neither is ever half a line."""
         self._write_metrics(self.read_metrics() + [json_safe(record)])
 
-    def keep_metrics_through(self, epoch: int, from_zero: bool = False) -> None:
-        """Keep the lines of epochs 1 to ``epoch``: a resumed run writes the later ones again.
-        ``from_zero``: the lines count epochs from 0 (a run of checkpoint version 1), renumbered here."""
-        shift = 1 if from_zero else 0
-        kept = [{**r, "epoch": r["epoch"] + shift} for r in self.read_metrics() if r["epoch"] + shift <= epoch]
-        self._write_metrics(kept)
+    def keep_metrics_through(self, epoch: int) -> None:
+        """Keep the lines of epochs 1 to ``epoch``: a resumed run writes the later ones again."""
+        self._write_metrics([r for r in self.read_metrics() if r["epoch"] <= epoch])
 
     def _write_metrics(self, records: list[dict[str, Any]]) -> None:
         write_text_atomically(self.metrics, "".join(json.dumps(r, allow_nan=False) + "\n" for r in records))
