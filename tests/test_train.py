@@ -10,6 +10,8 @@ import torch
 
 from recon.core import load_pipeline
 from recon.core.cli import main
+from recon.core.contracts.geometry import VIEW_NAMES
+from recon.core.data import layout
 from recon.core.engine.train import Interrupted, NonFiniteLoss, resume, start
 from recon.core.run.checkpoint import read_checkpoint
 
@@ -157,11 +159,14 @@ def test_case_3_weights_that_are_not_finite_are_not_saved_at_an_interruption(tmp
 
 def test_case_7_resume_on_another_dataset_is_checked_as_run_checks_it(tmp_path, tiny_run, capsys):
     run = shutil.copytree(tiny_run, tmp_path / "run")
-    other = make_dataset(tmp_path / "other")  # 32^3 grids, not the 16^3 of the run's pipeline
+    other = make_dataset(tmp_path / "other", count=4)  # 32^3 grids, not the 16^3 of the run's pipeline
+    ids = [layout.sample_id(i) for i in range(4)]
+    layout.write_manifest(other, {"resolution": 32, "views": list(VIEW_NAMES),
+                                  "split": {"train": ids[:2], "val": ids[2:3], "test": ids[3:]}})
     before = (run / "metrics.jsonl").read_text()
     err = _cli_error(["train", "--resume", str(run), "--data", str(other)], capsys)
-    assert f"dataset {other} does not match the pipeline's data section: its grids are" in err
-    assert "the pipeline's data.resolution is 16. Point --data at a dataset made with these settings" in err
+    assert (f"error: dataset {other} does not match the pipeline's data section: its grids are 32^3, the "
+            "pipeline's data.resolution is 16. Point --data at a dataset made with these settings") in err
     assert (run / "metrics.jsonl").read_text() == before
 
 
