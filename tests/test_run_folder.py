@@ -104,6 +104,17 @@ def test_tensorboard_is_an_install_extra_and_its_absence_is_said(tmp_path, monke
                     "metrics.jsonl and metrics.csv hold the same numbers")
 
 
+def test_with_the_extra_tensorboard_has_every_epoch_numbered_from_1(tiny_run):
+    pytest.importorskip("tensorboard")  # recon[tensorboard]
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tiny_run / "tensorboard"))
+    events.Reload()
+    records = RunFolder(tiny_run).read_metrics()
+    assert [(e.step, e.value) for e in events.Scalars("val/iou")] == [
+        (r["epoch"], pytest.approx(r["val_iou"])) for r in records]
+
+
 # A kill -9 at each point of a checkpoint save ---------------------------------------------
 
 

@@ -464,9 +464,9 @@ class Trainer:
         bad = [name for name, t in self.kept.state_dict().items() if t.is_floating_point() and not t.isfinite().all()]
         if bad:
             raise NonFiniteLoss(
-                f"{len(bad)} weight tensor(s) of the model are not finite (the first: {bad[0]}) after epoch "
-                f"{self._boundary.epoch}, step {self._boundary.step}; they were not saved, and {self._last_good()}. "
-                f"{_REMEDY}"
+                f"{len(bad)} weight tensor(s) of the model are not finite (the first: {bad[0]}) "
+                f"{_position(self._boundary.epoch, self._boundary.step)}; they were not saved, and "
+                f"{self._last_good()}. {_REMEDY}"
             )
 
     def _validate(self) -> dict[str, Any]:
