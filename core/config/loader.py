@@ -168,6 +168,8 @@ def format_validation(error: ValidationError, model: type[BaseModel], unknown_wo
         elif not loc and err["type"] == "value_error":
             # A check across several settings (a model validator): its message names them.
             lines.append(f"  - {err['ctx']['error']}")
+        elif err["type"] == "value_error":  # a validator's own message, without pydantic's "Value error, "
+            lines.append(f"  - {key}: {err['ctx']['error']} (got {err['input']!r})")
         else:
             lines.append(f"  - {key}: {err['msg']} (got {err['input']!r})")
     return lines
@@ -251,6 +253,20 @@ def load_pipeline(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Pi
 def load_pipeline_dict(raw: dict[str, Any], origin: str = "<pipeline>") -> PipelineSpec:
     """Validate a pipeline given as a mapping (for instance the one stored in a checkpoint)."""
     return validate_pipeline(copy.deepcopy(raw), origin)
+
+
+def key_paths(node: Any, prefix: str = "") -> dict[str, Any]:
+    """A nested mapping as ``{key.path: value}``, the paths ``--set`` takes: mappings are walked, and
+    lists of mappings by index (``postproc.0.params.sigma``); other lists are values."""
+    items = node.items() if isinstance(node, dict) else enumerate(node)
+    out: dict[str, Any] = {}
+    for key, value in items:
+        path = f"{prefix}{key}"
+        if isinstance(value, dict) or (isinstance(value, list) and value and all(isinstance(v, dict) for v in value)):
+            out.update(key_paths(value, path + "."))
+        else:
+            out[path] = value
+    return out
 
 
 def dump_pipeline(spec: PipelineSpec) -> str:

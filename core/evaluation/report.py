@@ -7,7 +7,6 @@ import base64
 import html
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -16,6 +15,7 @@ from plotly.subplots import make_subplots
 
 from ..data import layout
 from ..outputs.viewer import voxel_figure, write_html
+from ..run.files import json_safe, write_text_atomically
 
 # The metrics every table shows, in order, with their labels (and units where they have one).
 STANDARD_METRICS: tuple[tuple[str, str], ...] = (
@@ -34,21 +34,9 @@ STANDARD_METRICS: tuple[tuple[str, str], ...] = (
 )
 
 
-def _finite(x: Any) -> Any:
-    """JSON has no NaN: undefined values (a Chamfer distance with one empty grid) become null."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
-    return x
-
-
 def write_json(report: dict[str, Any], path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(_finite(report), indent=2) + "\n")
-    os.replace(tmp, path)
+    """JSON has no NaN: undefined values (a Chamfer distance with one empty grid) become null."""
+    write_text_atomically(path, json.dumps(json_safe(report), indent=2) + "\n")
 
 
 def _fmt(value: Any) -> str:
@@ -73,7 +61,7 @@ def _metrics_table(report: dict[str, Any]) -> str:
 
 
 def _curves(records: Sequence[dict[str, Any]]) -> go.Figure:
-    epochs = [r["epoch"] + 1 for r in records]
+    epochs = [r["epoch"] for r in records]
     fig = make_subplots(rows=1, cols=3, subplot_titles=("loss", "loss terms (train)", "validation"))
     fig.add_trace(go.Scatter(x=epochs, y=[r["loss"] for r in records], name="train loss"), row=1, col=1)
     fig.add_trace(go.Scatter(x=epochs, y=[r["val_loss"] for r in records], name="val loss"), row=1, col=1)
@@ -137,6 +125,7 @@ td:first-child, th:first-child { text-align: left; }
 .views { display: flex; gap: 0.5em; }
 .views img { width: 128px; height: 128px; image-rendering: pixelated; }
 figure { margin: 0; text-align: center; }
+.warning { background: #fff3cd; border: 1px solid #e0b000; padding: 0.5em 0.8em; }
 </style>"""
 
 
@@ -157,6 +146,7 @@ def write_html_report(
         f"<p>{report['samples']} samples of {html.escape(str(data_root))}; threshold {t['threshold']:.3g} "
         f"({'chosen on the validation split' if t['source'] == 'val' else 'declared in the pipeline'}); "
         f"checkpoint {html.escape(str(report.get('checkpoint', '')))}</p>",
+        *(f'<p class="warning"><b>warning:</b> {html.escape(w)}</p>' for w in report.get("warnings", [])),
         "<h2>metrics</h2>",
         _metrics_table(report),
         "<h2>threshold sweep (mean IoU)</h2>",
