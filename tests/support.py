@@ -4,8 +4,12 @@ datasets for reconstruction, and files made to test what readers refuse."""
 
 from __future__ import annotations
 
+import json
 import struct
 import textwrap
+import urllib.error
+import urllib.request
+import uuid
 import zlib
 from pathlib import Path
 
@@ -84,3 +88,32 @@ def make_distribution(root, name, version, module, source, entry_name=None):
 def solid_ball(r, centre=(0.0, 0.1, -0.05), radius=0.3):
     x, y, z = np.moveaxis(voxel_centres(r), -1, 0)
     return (x - centre[0]) ** 2 + (y - centre[1]) ** 2 + (z - centre[2]) ** 2 < radius ** 2
+
+
+TIMEOUT = 60  # seconds a test waits on the local server
+
+
+def multipart(files: list[tuple[str, str, bytes]]) -> tuple[bytes, str]:
+    """A form of ``(field, file name, bytes)`` parts, in order (so a field may repeat)."""
+    boundary = uuid.uuid4().hex
+    body = b""
+    for field, name, data in files:
+        body += (
+            (
+                f'--{boundary}\r\nContent-Disposition: form-data; name="{field}"; filename="{name}"\r\n'
+                "Content-Type: application/octet-stream\r\n\r\n"
+            ).encode()
+            + data
+            + b"\r\n"
+        )
+    return body + f"--{boundary}--\r\n".encode(), f"multipart/form-data; boundary={boundary}"
+
+
+def post(server, files) -> tuple[int, dict]:
+    body, content_type = multipart(files)
+    request = urllib.request.Request(server.url + "reconstruct", data=body, headers={"Content-Type": content_type})
+    try:
+        with urllib.request.urlopen(request, timeout=TIMEOUT) as response:
+            return response.status, json.loads(response.read())
+    except urllib.error.HTTPError as e:
+        return e.code, json.loads(e.read())

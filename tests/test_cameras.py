@@ -290,3 +290,37 @@ def test_recon_reconstruct_reads_a_cameras_file(lift_checkpoint, tmp_path, capsy
     assert main(["reconstruct", "--checkpoint", str(lift_checkpoint), "--views", *map(str, files),
                  "--cameras", str(tmp_path / "cameras.json"), "--out", str(out)]) == 2
     assert "has no camera for photo1.png" in capsys.readouterr().err
+
+
+def test_the_serve_page_takes_a_cameras_file_for_a_model_that_reads_them(lift_checkpoint, tmp_path):
+    import json
+    import threading
+
+    import cv2
+
+    from recon.core import ReconstructionPipeline
+    from recon.core.reconstruct.serve import make_server, page
+
+    from support import TIMEOUT, post
+
+    pipe = ReconstructionPipeline.from_checkpoint(lift_checkpoint)
+    assert 'name="cameras"' in page(pipe)
+    server = make_server(pipe, port=0, out_dir=tmp_path / "served")
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        rng = np.random.default_rng(0)
+        images = [cv2.imencode(".png", rng.integers(0, 255, (32, 32, 3), dtype=np.uint8))[1].tobytes()
+                  for _ in range(2)]
+        cameras = {f"shot{i}.png": c.to_json() for i, c in enumerate(random_cameras(2, 32, seed=4))}
+        parts = [("r2n2_00", "shot0.png", images[0]), ("r2n2_01", "shot1.png", images[1])]
+        code, result = post(server, parts + [("cameras", "cameras.json", json.dumps(cameras).encode())])
+        assert code == 200, result
+        assert result["inputs"] == {"view_00": "shot0.png", "view_01": "shot1.png"}
+        code, result = post(server, parts)  # this model's views have no table camera: it needs theirs
+        assert code == 400 and "give each view's camera (--cameras" in result["error"]
+        code, result = post(server, parts + [("cameras", "cameras.json", b"{\"shot0.png\": {}}")])
+        assert code == 400 and "has no camera for 'shot1.png'" in result["error"]
+    finally:
+        server.shutdown()
+        thread.join(TIMEOUT)

@@ -9,7 +9,6 @@ import threading
 import time
 import urllib.error
 import urllib.request
-import uuid
 
 import pytest
 
@@ -21,9 +20,7 @@ from recon.core.reconstruct.export import OUTPUT_FILES
 from recon.core.reconstruct.pipeline import ReconstructionPipeline
 from recon.core.reconstruct.serve import MARKER, MAX_BODY_BYTES, MAX_PARTS, MAX_THREADS, MAX_UPLOADS, make_server
 
-from support import make_checkpoint, make_dataset, png_claiming
-
-TIMEOUT = 60
+from support import TIMEOUT, make_checkpoint, make_dataset, multipart, png_claiming, post
 
 
 @pytest.fixture(scope="module")
@@ -65,32 +62,6 @@ def log():
 def server(pipeline, tmp_path_factory, log):
     with serving(pipeline, tmp_path_factory.mktemp("serve-out"), log.append) as srv:
         yield srv
-
-
-def multipart(files: list[tuple[str, str, bytes]]) -> tuple[bytes, str]:
-    """A form of ``(field, file name, bytes)`` parts, in order (so a field may repeat)."""
-    boundary = uuid.uuid4().hex
-    body = b""
-    for field, name, data in files:
-        body += (
-            (
-                f'--{boundary}\r\nContent-Disposition: form-data; name="{field}"; filename="{name}"\r\n'
-                "Content-Type: application/octet-stream\r\n\r\n"
-            ).encode()
-            + data
-            + b"\r\n"
-        )
-    return body + f"--{boundary}--\r\n".encode(), f"multipart/form-data; boundary={boundary}"
-
-
-def post(server, files) -> tuple[int, dict]:
-    body, content_type = multipart(files)
-    request = urllib.request.Request(server.url + "reconstruct", data=body, headers={"Content-Type": content_type})
-    try:
-        with urllib.request.urlopen(request, timeout=TIMEOUT) as response:
-            return response.status, json.loads(response.read())
-    except urllib.error.HTTPError as e:
-        return e.code, json.loads(e.read())
 
 
 def get(server, path) -> tuple[int, bytes]:

@@ -118,7 +118,8 @@ def register(subparsers) -> None:
     p.add_argument("--checkpoint", required=True, type=Path, metavar="CKPT",
                    help="a checkpoint written by `recon train` (runs/<run>/checkpoints/best.pt)")
     p.add_argument("--cameras", type=Path, metavar="JSON", help="each image's camera, by its file name or stem "
-                   "(docs/cameras.md), for a model whose fuser reads cameras: then any views, at any pose")
+                   "(docs/cameras.md), for a model whose fuser reads cameras: then any views, at any pose; "
+                   "default: none, the views are the conventions' five, named by file")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument(
         "--views",

@@ -173,6 +173,10 @@ class ReconstructionPipeline:
         """
         if cameras is not None:
             return self._prepare_with_cameras(views, name, cameras)
+        own = [v for v in self.trained_views if v not in VIEW_NAMES]
+        if own:
+            raise ShapeError(f"{name}: the model in {self.source} was trained on views of no table camera "
+                             f"({', '.join(own[:3])}, ...): give each view's camera (--cameras; docs/cameras.md)")
         named = self.named_views(views, where=name)
         # A dataset folder holds all five views; a fixed-view fuser trained on fewer takes only its own.
         ignored = () if self.model.fuser.any_views else tuple(

@@ -31,11 +31,12 @@ from email.policy import HTTP
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from typing import Callable, Optional, Union
+from typing import Callable, Mapping, Optional, Sequence, Union
 
+from ..contracts.cameras import Camera
 from ..contracts.errors import ReconError
 from ..contracts.geometry import VIEW_NAMES
-from ..data.images import fit_square, read_image
+from ..data.images import fit_camera, fit_square, read_image
 from ..run.host_memory import release_freed_memory
 from .export import FORMATS, HTML_FILE, OUTPUT_FILES, check_output_folder, write_outputs
 from .pipeline import ReconstructionPipeline
@@ -43,7 +44,9 @@ from .pipeline import ReconstructionPipeline
 MAX_FILE_BYTES = 10 * 1024 * 1024
 MAX_FILES = len(VIEW_NAMES)
 MAX_BODY_BYTES = MAX_FILES * MAX_FILE_BYTES + 64 * 1024  # the images, plus room for the multipart framing
-MAX_PARTS = 2 * MAX_FILES  # the page sends one part per view; a few more for other clients' extra fields
+MAX_VIEWS = 24  # a camera-reading model takes up to R2N2's 24 renderings, within the same body limit
+MAX_PARTS = MAX_VIEWS + 2  # one part per view and the cameras file; one more for another client's extra field
+CAMERAS_FIELD = "cameras"  # a JSON file: each uploaded image's camera, by its file name or stem
 MAX_PART_HEADER_BYTES = 8 * 1024
 MAX_PIXELS = 16_000_000  # per image: a visitor's upload gets a tighter bomb guard than a local file
 MAX_UPLOADS = 2  # uploads read, decoded and reconstructed at once; more are answered 429
@@ -105,8 +108,10 @@ def _parts(body: bytes, boundary: bytes):
         start = end + 2
 
 
-def parse_upload(content_type: str, body: bytes) -> dict[str, tuple[str, bytes]]:
-    """A multipart form to ``{view: (file name as sent, bytes)}``; field names must be view names."""
+def parse_upload(content_type: str, body: bytes,
+                 fields: Sequence[str] = VIEW_NAMES) -> dict[str, tuple[str, bytes]]:
+    """A multipart form to ``{field: (file name as sent, bytes)}``; field names must be ``fields``
+    (the model's views) or the cameras file's."""
     files: dict[str, tuple[str, bytes]] = {}
     for headers, data in _parts(body, _boundary(content_type)):
         field = headers.get_param("name", header="content-disposition")
@@ -114,9 +119,10 @@ def parse_upload(content_type: str, body: bytes) -> dict[str, tuple[str, bytes]]
         if not data and not sent_name:
             continue  # an input of the form left empty
         filename = sent_name or "(unnamed file)"
-        if field not in VIEW_NAMES:
+        if field not in fields and field != CAMERAS_FIELD:
             raise UploadError(
-                f"unknown form field {field!r} (file {filename!r}); the fields are the views: {', '.join(VIEW_NAMES)}"
+                f"unknown form field {field!r} (file {filename!r}); the fields are the views: {', '.join(fields)}, "
+                f"and {CAMERAS_FIELD}"
             )
         if field in files:
             raise UploadError(
@@ -128,9 +134,32 @@ def parse_upload(content_type: str, body: bytes) -> dict[str, tuple[str, bytes]]
                 HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
             )
         files[field] = (filename, data)
-    if not files:
-        raise UploadError(f"no images in the upload; send one file per view ({', '.join(VIEW_NAMES)})")
+    if not set(files) - {CAMERAS_FIELD}:
+        raise UploadError(f"no images in the upload; send one file per view ({', '.join(fields)})")
     return files
+
+
+def uploaded_cameras(files: dict[str, tuple[str, bytes]]) -> Optional[dict[str, Mapping]]:
+    """Each uploaded view's camera from the cameras file, by the image's file name or stem, or its view."""
+    if CAMERAS_FIELD not in files:
+        return None
+    name, data = files[CAMERAS_FIELD]
+    try:
+        raw = json.loads(data)
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise UploadError(f"the cameras file {name!r} is not valid JSON: {e}") from e
+    if not isinstance(raw, dict):
+        raise UploadError(f"the cameras file {name!r} must map each image's file name to its camera")
+    cameras = {}
+    for view, (sent, _) in files.items():
+        if view == CAMERAS_FIELD:
+            continue
+        keys = [k for k in (sent, Path(sent).stem, view) if k in raw]
+        if not keys:
+            raise UploadError(f"the cameras file {name!r} has no camera for {sent!r} (view {view}); name each "
+                              "image's camera by its file name or stem")
+        cameras[view] = raw[keys[0]]
+    return cameras
 
 
 class ReconServer(ThreadingHTTPServer):
@@ -175,13 +204,21 @@ class ReconServer(ThreadingHTTPServer):
 
     def reconstruct(self, files: dict[str, tuple[str, bytes]]) -> dict:
         pipe = self.pipeline
+        cameras = uploaded_cameras(files)
         # Each image shrinks to the model's size as soon as it is decoded, so one full-size decode
-        # at a time is held, not five.
-        images = {view: fit_square(read_image(data, f"{name!r} (view {view})", MAX_PIXELS), pipe.image_size,
-                                   pipe.aspect) for view, (name, data) in files.items()}
+        # at a time is held, not five (and its camera with it).
+        images, fitted = {}, {}
+        for view, (name, data) in files.items():
+            if view == CAMERAS_FIELD:
+                continue
+            image = read_image(data, f"{name!r} (view {view})", MAX_PIXELS)
+            if cameras is not None:
+                camera = Camera.from_json(cameras[view], f"the camera of {name!r} (view {view})")
+                fitted[view] = fit_camera(camera, *image.rgb.shape[:2], pipe.image_size, pipe.aspect)
+            images[view] = fit_square(image, pipe.image_size, pipe.aspect)
         rid = uuid.uuid4().hex
         with self.model_lock:
-            rec = pipe.reconstruct(images, name="upload")
+            rec = pipe.reconstruct(images, name="upload", cameras=fitted if cameras is not None else None)
             folder = self.out_dir / rid
             folder.mkdir()
             (folder / MARKER).write_text("a result of recon serve; the server deletes it when newer ones replace it\n")
@@ -190,7 +227,7 @@ class ReconServer(ThreadingHTTPServer):
         return {
             "id": rid,
             "views": list(rec.views),
-            "inputs": {view: files[view][0] for view in rec.views},
+            "inputs": dict(zip(rec.views, (files[v][0] for v in files if v != CAMERAS_FIELD))),
             "threshold": rec.threshold,
             "occupied_voxels": int(rec.occupancy.sum()),
             "resolution": int(rec.occupancy.shape[0]),
@@ -287,7 +324,8 @@ class Handler(BaseHTTPRequestHandler):
                     HTTPStatus.TOO_MANY_REQUESTS,
                 )
             try:
-                files = parse_upload(self.headers.get("Content-Type", ""), self.rfile.read(length))
+                files = parse_upload(self.headers.get("Content-Type", ""), self.rfile.read(length),
+                                     self.server.pipeline.trained_views)
                 self._json(HTTPStatus.OK, self.server.reconstruct(files))
             finally:
                 self.server.uploads.release()
@@ -384,6 +422,10 @@ def page(pipeline: ReconstructionPipeline) -> str:
         f'<div class="view"><label>{v}<br><input type="file" name="{v}" accept="image/*"></label>'
         f'<img id="thumb-{v}" alt=""></div>' for v in views
     )
+    if pipeline.model.fuser.uses_cameras:
+        inputs += (f'<div class="view"><label>cameras: a JSON file of each image\'s camera by its file name '
+                   f'(docs/cameras.md)<br><input type="file" name="{CAMERAS_FIELD}" accept=".json,application/json">'
+                   "</label></div>")
     return (
         _PAGE.replace("{{INPUTS}}", inputs)
         .replace("{{VIEWS}}", json.dumps(views))
@@ -433,7 +475,11 @@ drop.ondragleave = () => drop.classList.remove('over');
 drop.ondrop = e => {
   e.preventDefault(); drop.classList.remove('over');
   const files = [...e.dataTransfer.files], rest = [];
+  const cameras = form.querySelector('input[name="cameras"]');
   for (const f of files) {
+    if (cameras && /\\.json$/i.test(f.name)) {
+      const dt = new DataTransfer(); dt.items.add(f); cameras.files = dt.files; continue;
+    }
     const stem = f.name.replace(/\\.[^.]*$/, '').toLowerCase();
     if (VIEWS.includes(stem)) put(stem, f); else rest.push(f);
   }
