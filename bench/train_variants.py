@@ -17,6 +17,7 @@ import torch
 
 from recon.core import build_model, load_pipeline
 from recon.core.bench.model import alternate, print_step_times, random_init, random_target, random_views, training_step
+from recon.core.data.rigs import example_cameras
 from recon.core.run.device import autocast
 
 
@@ -39,7 +40,8 @@ def main() -> None:
         spec = random_init(load_pipeline(args.pipeline, sets))
         batch = args.batch or batch or spec.train.batch_size  # every variant on the pipeline's batch
         steps[name], _ = training_step(spec, build_model(spec), random_views(spec, batch), random_target(spec, batch),
-                                       autocast=autocast(spec.train, torch.device("cpu")))
+                                       autocast=autocast(spec.train, torch.device("cpu")),
+                                       cameras=example_cameras(spec.data, batch))
     times = alternate(steps, args.repeats, args.rounds)
     print_step_times(args.pipeline, batch, args.threads, args.rounds, times, "pipeline", "the pipeline's")
 

@@ -20,10 +20,14 @@ model:
     type: lift
     # variance: photo-consistency in one channel whatever the number of views (pairs need the
     # same views in the same order); no opposite views among perspective cameras.
-    params: {resolution: 32, fusion: [min, max, mean, variance], pair_channels: 3, channels: 16, intervals: true,
+    # Lifted at 16^3: the 3D U-Net's last layer predicts each voxel's 8 children, as recon_lift_cpu's
+    # does from 32^3 to 64^3 (lifting at 32^3 made a training step 2x slower).
+    params: {resolution: 16, fusion: [min, max, mean, variance], pair_channels: 3, channels: 16, intervals: true,
              exits: predicted}
   decoder:
     type: unet3d
     params: {resolution: 32, channels: [8, 16, 32, 64], upsample: shuffle, depth: 2}
+train:
+  epochs: 12  # under an hour on two cores without bfloat16
 eval:
   symmetries: false

@@ -1,0 +1,51 @@
+"""Test IoU by number of views, side by side for several evaluated runs (their report.json's
+``per_views``: the IoU with the first k of each sample's views, k = 1..V).
+
+    python bench/per_views.py runs/lift runs/hull runs/pix2vox [--views 1,2,3,5,8] [--against runs/hull]
+
+Prints a markdown table, one row per k, one column per run, and with ``--against`` each run's
+lead over that run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def per_views(path: Path) -> tuple[str, dict[int, float]]:
+    report = path / "report.json" if path.is_dir() else path
+    data = json.loads(report.read_text())
+    return data.get("pipeline", report.parent.name), {int(k): v["iou"] for k, v in data["per_views"].items()}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", type=Path, help="run folders or report.json files")
+    parser.add_argument("--views", default=None, help="the view counts to show, e.g. 1,2,3,5,8 (default: all)")
+    parser.add_argument("--against", type=Path, help="a run whose IoU each other run's is set against")
+    args = parser.parse_args(argv)
+    columns = [per_views(p) for p in args.runs]
+    base = per_views(args.against)[1] if args.against else None
+    counts = sorted(set().union(*(ious for _, ious in columns)))
+    if args.views:
+        counts = [int(k) for k in args.views.split(",")]
+    header = ["views"] + [name for name, _ in columns]
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    for k in counts:
+        cells = []
+        for _, ious in columns:
+            if k not in ious:
+                cells.append("-")
+            elif base is not None and k in base:
+                cells.append(f"{ious[k]:.3f} ({ious[k] - base[k]:+.3f})")
+            else:
+                cells.append(f"{ious[k]:.3f}")
+        print(f"| {k} | " + " | ".join(cells) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
