@@ -153,7 +153,8 @@ def test_case_5_a_full_disk_during_training_names_the_file_and_says_how_to_go_on
     ("eval.threshold=nan", "eval.threshold: a threshold strictly between 0 and 1 is needed"),
     ("eval.sweep=[nan, 2]", "- eval.sweep.0: Input should be a finite number (got 'nan') "
                             "- eval.sweep.1: Input should be less than 1 (got 2)"),
-    ("train.epochs=true", "train.epochs: Input should be a valid integer (got True)"),
+    ("train.epochs=true", "train.epochs: expected a whole number, not true (got True)"),
+    ("model.decoder.params.hidden=true", "- hidden: expected a whole number, not true (got True)"),
     ("data.samples=2.5", "data.samples: Input should be a valid integer (got 2.5)"),
     ("train.seed=-1", "train.seed: Input should be greater than or equal to 0 (got -1)"),
     ("train.grad_clip=.inf", "train.grad_clip: Input should be a finite number (got inf)"),
