@@ -27,6 +27,7 @@ from recon.core import PipelineError, ReconError
 from recon.core.contracts.geometry import ray_intervals
 from recon.core.run.checkpoint import load_model
 from recon.core.run.datasets import open_split
+from recon.core.run.device import inference_precision
 from recon.core.run.loader import make_loader
 from recon.core.run.predict import forward
 
@@ -36,10 +37,10 @@ def ray_errors(checkpoint: Path, data: Path, split: str) -> dict[str, list[tuple
     hit error, the output grid's entry and exit errors)."""
     spec, model, _ = load_model(checkpoint)
     rows = defaultdict(list)
-    device = torch.device("cpu")
+    precision = inference_precision(spec.eval.precision, torch.device("cpu"))
     with torch.inference_mode():
         for batch in make_loader(open_split(spec, data, split), spec.eval.batch_size, 0):
-            out = forward(model, batch, spec.train, device)
+            out = forward(model, batch, precision)
             aux = out.aux
             if not aux or "near" not in aux:
                 raise PipelineError(f"{checkpoint}: its fuser predicts no rays; this check needs a lift fuser "

@@ -127,15 +127,15 @@ def test_the_image_source_carves_from_the_images(samples):
 def test_turned_predictions_of_the_hull_are_the_hull(samples):
     # The hull commutes with every turn of the views, so averaging over the turns changes nothing;
     # a turn's views fed to the wrong cameras, or a grid turned back the wrong way, would.
-    from recon.core.config.schema import TrainSpec
+    from recon.core.run.device import Precision
     from recon.core.run.predict import forward, turned_probabilities
 
-    model, train = hull_model(R).eval(), TrainSpec(device="cpu")
+    model, float32 = hull_model(R).eval(), Precision(torch.device("cpu"))
     masks = torch.from_numpy(np.stack([[project_mask(s.voxels, v) for v in VIEW_NAMES] for s in samples[:3]])).float()
     batch = {"images": torch.rand(3, len(VIEW_NAMES), 3, R, R), "masks": masks, "views": VIEW_NAMES}
     with torch.no_grad():
-        probs, out = turned_probabilities(lambda b: forward(model, b, train, torch.device("cpu")), batch)
-        plain = torch.sigmoid(forward(model, batch, train, torch.device("cpu")).logits)
+        probs, out = turned_probabilities(lambda b: forward(model, b, float32), batch)
+        plain = torch.sigmoid(forward(model, batch, float32).logits)
     torch.testing.assert_close(torch.sigmoid(out.logits), plain)
     torch.testing.assert_close(probs, plain)
     assert (plain >= 0.5).any() and (plain < 0.5).any()

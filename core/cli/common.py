@@ -18,6 +18,17 @@ def add_pipeline_args(parser: argparse.ArgumentParser, required: bool = True) ->
     add_set_arg(parser)
 
 
+def add_precision_arg(parser: argparse.ArgumentParser, default: str = "the pipeline's eval.precision") -> None:
+    """``--precision``: what inference computes in, the same on every command that runs a model."""
+    from ..run.device import INFERENCE_PRECISIONS
+
+    parser.add_argument(
+        "--precision", choices=INFERENCE_PRECISIONS, default=None,
+        help="what the model computes in: auto is bfloat16 on a CPU that computes it natively (else float32) and "
+             f"bfloat16 or float16 on CUDA; checkpoints stay float32 (default: {default})",
+    )
+
+
 def add_set_arg(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
@@ -37,9 +48,30 @@ def print_evaluation(written, quiet: bool) -> None:
         f"all-empty predictor {trivial['all_empty']['iou']:.4f}, all-full predictor {trivial['all_full']['iou']:.4f}\n"
         f"voxel accuracy {m['voxel_accuracy']:.4f}, F-Score@1% {m['fscore_1pct']:.4f}, "
         f"Chamfer L1 {m['chamfer_l1']:.4f} (unit cube)\n"
+        f"in {r['precision']['precision']} ({_precision_reason(r['precision'])})\n"
         f"report: {written.json} and {written.html}"
         + (f"; predictions: {written.predictions}" if written.predictions else ""),
         markup=False,
     )
+    if "precision_check" in r:
+        print_precision_check(r["precision_check"])
     for warning in r.get("warnings", []):
         err_console.print(f"[bold yellow]warning:[/bold yellow] {escape(warning)}")
+
+
+def _precision_reason(record: dict) -> str:
+    return f"eval.precision {record['asked']}" + (f": {record['why']}" if record["why"] else "")
+
+
+def print_precision_check(check: dict) -> None:
+    """The split in two precisions side by side (``recon evaluate --against-precision``)."""
+    (a, first), (b, second) = check["precisions"].items()
+    err_console.print(
+        f"{check['split']} split in {a} and {b}: IoU {first['iou']:.4f} and {second['iou']:.4f} "
+        f"(difference {check['iou_difference']:+.4f}; raw {first['raw_iou']:.4f} and {second['raw_iou']:.4f}); "
+        f"{check['voxels_differ']} of {check['voxels']} voxels differ ({check['voxels_differ_fraction']:.2e}) in "
+        f"{check['samples_differ']} of {check['samples']} samples; largest change of a probability "
+        f"{check['max_probability_difference']:.2e}; the model took {first['model_seconds']:.2f} s and "
+        f"{second['model_seconds']:.2f} s over the split",
+        markup=False,
+    )

@@ -7,8 +7,9 @@ from pathlib import Path
 
 from ..contracts.errors import PipelineError
 from ..evaluation.evaluate import evaluate_checkpoint
+from ..run.device import INFERENCE_PRECISIONS
 from ..run.run_folder import RunFolder
-from .common import print_evaluation
+from .common import add_precision_arg, print_evaluation
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -16,7 +17,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise PipelineError("give exactly one of --run RUN or --checkpoint CKPT")
     checkpoint = RunFolder.existing(args.run, need="best").best if args.run is not None else args.checkpoint
     written = evaluate_checkpoint(checkpoint, data=args.data, split=args.split, out=args.out,
-                                  save_predictions=args.save_predictions, quiet=args.quiet, symmetries=args.symmetries)
+                                  save_predictions=args.save_predictions, quiet=args.quiet, symmetries=args.symmetries,
+                                  precision=args.precision, against_precision=args.against_precision)
     print_evaluation(written, args.quiet)
     return 0
 
@@ -32,5 +34,9 @@ def register(sub) -> None:
     p.add_argument("--symmetries", action=argparse.BooleanOptionalAction, default=None,
                    help="average each prediction over the views' symmetries (eval.symmetries); default: as the "
                         "pipeline says")
+    add_precision_arg(p)
+    p.add_argument("--against-precision", choices=INFERENCE_PRECISIONS,
+                   help="also evaluate the split in this precision and set the two side by side in report.json's "
+                        "precision_check: IoU, the voxels that differ")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=cmd_evaluate)

@@ -26,7 +26,7 @@ from ..reconstruct.pipeline import (
     views_with_cameras,
 )
 from ..run.device import pick_device
-from .common import console
+from .common import add_precision_arg, console
 
 INDEX_FILE = "index.json"  # batch mode's list of the samples and their folders
 
@@ -84,12 +84,13 @@ def _reconstruct(args: argparse.Namespace) -> int:
         samples = [("sample", views_from_files(args.views))] if args.views else samples_in(args.views_dir)
     _check_replaceable(args.out, [name for name, _ in samples])
     pipe = ReconstructionPipeline.from_checkpoint(
-        args.checkpoint, threshold=args.threshold, aspect=args.aspect, device=pick_device(args.device)
+        args.checkpoint, threshold=args.threshold, aspect=args.aspect, device=pick_device(args.device),
+        precision=args.precision,
     )
     console.print(
         f"[dim]model from {escape(str(args.checkpoint))}: views {', '.join(pipe.trained_views)}, "
         f"{pipe.image_size} px, {pipe.model.resolution}^3, postproc {pipe.postproc!r}, "
-        f"threshold {pipe.threshold:g} ({pipe.threshold_source})[/dim]",
+        f"threshold {pipe.threshold:g} ({pipe.threshold_source}), in {escape(pipe.precision.describe())}[/dim]",
         highlight=False,
     )
     if cameras is not None:
@@ -146,5 +147,6 @@ def register(subparsers) -> None:
                    help="non-square images: pad: padded on their border colour; crop: centre-cropped")
     p.add_argument("--batch-size", type=int, default=8, metavar="N", help="samples per forward pass in batch mode")
     p.add_argument("--device", default="cpu", help="where the model runs: cpu, auto, cuda or cuda:N")
+    add_precision_arg(p)
     p.add_argument("-v", "--verbose", action="store_true", help="describe every sample in batch mode, not only one")
     p.set_defaults(func=_reconstruct)

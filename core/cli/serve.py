@@ -6,10 +6,11 @@ import argparse
 from pathlib import Path
 
 from ..reconstruct.serve import KEEP_RESULTS, serve
+from .common import add_precision_arg
 
 
 def _serve(args: argparse.Namespace) -> int:
-    serve(args.checkpoint, host=args.host, port=args.port, out_dir=args.out)
+    serve(args.checkpoint, host=args.host, port=args.port, out_dir=args.out, precision=args.precision)
     return 0
 
 
@@ -27,4 +28,5 @@ def register(subparsers) -> None:
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="where results go, one folder each; only the server's own folders are ever deleted "
                         f"(it keeps the newest {KEEP_RESULTS}) (default: a new temporary folder)")
+    add_precision_arg(p)
     p.set_defaults(func=_serve)

@@ -18,6 +18,8 @@ from .data import DataSpec
 Probability = Annotated[float, Field(gt=0, lt=1)]
 # Integers are strict: YAML's `true` is not 1, nor 2.5 rounded. A seed feeds numpy's legacy seeding too.
 Seed = Annotated[StrictInt, Field(ge=0, lt=2**32)]
+# What inference computes in (eval.precision); auto chooses by the device (recon.core.run.device).
+InferencePrecision = Literal["auto", "float32", "bfloat16", "float16"]
 
 
 class ModelSpec(Strict):
@@ -60,6 +62,10 @@ class EvalSpec(Strict):
     report_samples: StrictInt = Field(4, ge=0, description="test samples drawn in 3D in report.html")
     symmetries: bool = Field(False, description="average each prediction over the turns of the cube that map the "
                              "views onto themselves (8 for the five views; the model runs once per turn)")
+    precision: InferencePrecision = Field(
+        "auto", description="what evaluation, reconstruction and serving compute in (training's is train.amp): "
+        "auto is bfloat16 on a CPU that computes it natively, float32 on one that does not; bfloat16 on a CUDA GPU "
+        "that has it, else float16. Losses, logits and metrics stay float32; checkpoints are float32 whatever it is")
 
     @field_validator("threshold", mode="before")
     @classmethod

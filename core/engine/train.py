@@ -42,7 +42,15 @@ from ..run.checkpoint import (
     without_pretrained,
 )
 from ..run.datasets import open_split
-from ..run.device import fast_layout, free_cached_memory, grad_scaler, make_optimizer, pick_device, precision_note
+from ..run.device import (
+    fast_layout,
+    free_cached_memory,
+    grad_scaler,
+    make_optimizer,
+    pick_device,
+    precision_note,
+    training_precision,
+)
 from ..run.loader import make_loader, to_device
 from ..run.predict import forward, predict
 from ..run.run_folder import RunFolder
@@ -407,7 +415,7 @@ class Trainer:
         t0 = time.perf_counter()
         batch = to_device(next(batches), self.device)
         t1 = time.perf_counter()
-        total, terms = self._loss(forward(self.net, batch, self.cfg, self.device), batch["voxels"])
+        total, terms = self._loss(forward(self.net, batch, training_precision(self.cfg, self.device)), batch["voxels"])
         value, terms, samples = self._across_ranks(total, terms, len(batch["ids"]))
         t2 = time.perf_counter()
         if not math.isfinite(value):
@@ -481,7 +489,7 @@ class Trainer:
         # Each process validates every world-th sample; the sums below are then all-reduced.
         shard = torch.utils.data.Subset(self.val_set, range(self.dist.rank, len(self.val_set), self.dist.world))
         loader = make_loader(shard, e.batch_size, self.spec.data.num_workers)
-        for batch, probs, out in predict(self.kept, loader, self.cfg, self.device):
+        for batch, probs, out in predict(self.kept, loader, training_precision(self.cfg, self.device)):
             total, parts = self._loss(out, batch["voxels"])
             loss, batches = loss + float(total), batches + 1
             for name, value in parts.items():

@@ -22,6 +22,7 @@ from ..contracts.errors import PipelineError
 from ..contracts.geometry import ViewError, view_symmetries
 from ..model.builder import PostprocChain, build_postproc
 from ..run.datasets import open_split
+from ..run.device import inference_precision
 from ..run.loader import make_loader
 from ..run.predict import predict
 from .metrics import MetricAccumulator, binarize, classification_scores, confusion_matrix, iou
@@ -69,7 +70,8 @@ def val_threshold(model: torch.nn.Module, spec: PipelineSpec, root: Path, device
     the post-processing chain; returns it and the sweep."""
     chain = chain or build_postproc(spec)
     ious: dict[float, list[np.ndarray]] = {t: [] for t in spec.eval.sweep}
-    for batch, probs, _ in predict(model, _loader(spec, root, "val"), spec.train, device, symmetries=turns(spec) > 1):
+    precision = inference_precision(spec.eval.precision, device)
+    for batch, probs, _ in predict(model, _loader(spec, root, "val"), precision, symmetries=turns(spec) > 1):
         gt = batch["voxels"].cpu().numpy() > 0.5
         for t in ious:
             ious[t].append(iou(chain(probs, t), gt))
@@ -138,7 +140,8 @@ def evaluate(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: tor
     ids, occupancy, probabilities = [], [], []
     picker = ExamplePicker(spec.eval.report_samples)
     averaged = turns(spec)
-    for batch, probs, _ in predict(model, _loader(spec, root, split), spec.train, device, symmetries=averaged > 1):
+    precision = inference_precision(spec.eval.precision, device)
+    for batch, probs, _ in predict(model, _loader(spec, root, split), precision, symmetries=averaged > 1):
         gt = batch["voxels"].cpu().numpy() > 0.5
         occ = chain(probs, threshold)
         post.update(occ, gt, ids=batch["ids"], kinds=batch["kinds"])
@@ -165,6 +168,7 @@ def evaluate(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: tor
         "threshold": threshold,
         "postproc": repr(chain),
         "turns": averaged,
+        "precision": precision.record(),
         "metrics": metrics,
         "raw": _summary(raw, threshold),
         "confusion": metrics["confusion"],
@@ -201,9 +205,10 @@ def per_views(model, spec: PipelineSpec, root: Path, device: torch.device, split
     out = {str(len(views)): {"views": views, "iou": full_iou}}
     if not getattr(model.fuser, "any_views", False):
         return out
+    precision = inference_precision(spec.eval.precision, device)
     for k in range(1, len(views)):
         ious = [iou(chain(probs, threshold), batch["voxels"].cpu().numpy() > 0.5)
-                for batch, probs, _ in predict(model, _loader(spec, root, split), spec.train, device, views[:k],
+                for batch, probs, _ in predict(model, _loader(spec, root, split), precision, views[:k],
                                                symmetries=spec.eval.symmetries)]
         out[str(k)] = {"views": views[:k], "iou": float(np.concatenate(ious).mean())}
     return dict(sorted(out.items(), key=lambda kv: int(kv[0])))
@@ -241,21 +246,24 @@ def output_paths(out: Path, split: str) -> tuple[Path, Path, Path]:
 
 def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split: Optional[str] = None,
                         out: Optional[Path] = None, save_predictions: bool = False,
-                        quiet: bool = False, symmetries: Optional[bool] = None) -> Written:
+                        quiet: bool = False, symmetries: Optional[bool] = None, precision: Optional[str] = None,
+                        against_precision: Optional[str] = None) -> Written:
     """Evaluate a checkpoint and write its report (and predictions) into ``out``: by default the
-    run folder the checkpoint belongs to, else the checkpoint's folder. ``symmetries`` overrides
-    the stored pipeline's ``eval.symmetries``."""
+    run folder the checkpoint belongs to, else the checkpoint's folder. ``symmetries`` and
+    ``precision`` override the stored pipeline's ``eval.symmetries`` and ``eval.precision``;
+    ``against_precision`` also sets the split in that precision beside it (``precision_check``)."""
     from ..run.checkpoint import load_model, read_checkpoint
     from ..run.datasets import dataset_root, ensure_dataset
     from ..run.device import fast_layout, pick_device
     from ..run.run_folder import RunFolder
+    from .precision import compare_precisions
     from .report import write_html_report, write_json
 
     checkpoint = Path(checkpoint)
     payload = read_checkpoint(checkpoint)
     spec, model, payload = load_model(checkpoint, payload)
-    if symmetries is not None:
-        spec = spec.model_copy(update={"eval": spec.eval.model_copy(update={"symmetries": symmetries})})
+    given = {k: v for k, v in {"symmetries": symmetries, "precision": precision}.items() if v is not None}
+    spec = spec.model_copy(update={"eval": spec.eval.model_copy(update=given)})
     split = split or spec.eval.split
     # A model trained on a GPU is still evaluated on a machine without one.
     device = pick_device(spec.train.device if torch.cuda.is_available() else "cpu")
@@ -268,11 +276,16 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
     out.mkdir(parents=True, exist_ok=True)
 
     chosen = resolve_threshold(model, spec, payload, root, device)
+    # First, so an --against-precision that cannot be compared is refused before the long part.
+    check = None if against_precision is None else compare_precisions(model, spec, root, device, split,
+                                                                       chosen["threshold"], against_precision)
     result = evaluate(model, spec, root, device, split=split, threshold=chosen["threshold"],
                       keep_predictions=save_predictions)
     report = {"pipeline": spec.name, "checkpoint": str(checkpoint), "run": str(run.root) if run else None,
               "dataset": str(root), "epoch": payload.get("epoch"), "threshold_info": chosen, **result.report,
               "settings": spec.model_dump(mode="json")}  # what `recon compare` sets side by side
+    if check is not None:
+        report["precision_check"] = check
     json_path, html_path, pred_path = output_paths(out, split)
     write_json(report, json_path)
     write_html_report(report, run.read_metrics() if run else [], result.examples, root, spec.data.views, html_path)

@@ -29,7 +29,8 @@ from ..data.rigs import example_cameras
 from ..model.builder import build_postproc
 from ..model.inference import optimise_for_inference
 from ..run.checkpoint import load_model, read_checkpoint
-from ..run.predict import probabilities
+from ..run.device import inference_precision
+from ..run.predict import forward, probabilities
 
 ViewSource = Union[ImageSource, LoadedImage]
 ViewsLike = Union[Mapping[str, ViewSource], Sequence[ViewSource]]
@@ -107,7 +108,7 @@ class ReconstructionPipeline:
     """Images of an object's views to a voxel grid, with the checkpoint's own preprocessing and post-processing."""
 
     def __init__(self, spec, model, threshold: float, *, aspect: Aspect = "pad", source: str = "<model>",
-                 threshold_source: str = "given", optimise: bool = True):
+                 threshold_source: str = "given", optimise: bool = True, precision: Optional[str] = None):
         if model.encoder.uses_masks:
             raise ShapeError(
                 f"the model in {source} has encoder {model.encoder.name!r}, which reads the views' silhouettes; "
@@ -121,6 +122,8 @@ class ReconstructionPipeline:
         self.image_size = spec.data.image_size
         self.trained_views = tuple(spec.data.views)
         self.device = next(model.parameters()).device
+        # What the model computes in (``precision``, else the pipeline's eval.precision); its weights stay float32.
+        self.precision = inference_precision(precision or spec.eval.precision, self.device)
         self.model = model.eval()
         if optimise:
             g = torch.Generator().manual_seed(0)
@@ -131,11 +134,13 @@ class ReconstructionPipeline:
 
     @classmethod
     def from_checkpoint(cls, path: Union[str, Path], *, threshold: Optional[float] = None, aspect: Aspect = "pad",
-                        device: Union[str, torch.device] = "cpu") -> "ReconstructionPipeline":
+                        device: Union[str, torch.device] = "cpu",
+                        precision: Optional[str] = None) -> "ReconstructionPipeline":
         payload = read_checkpoint(path)
         spec, model, payload = load_model(path, payload)
         chosen, how = declared_threshold(spec, payload) if threshold is None else (float(threshold), "given")
-        return cls(spec, model.to(device), chosen, aspect=aspect, source=str(path), threshold_source=how)
+        return cls(spec, model.to(device), chosen, aspect=aspect, source=str(path), threshold_source=how,
+                   precision=precision)
 
     # Inputs ----------------------------------------------------------------------------------
 
@@ -242,8 +247,7 @@ class ReconstructionPipeline:
         occupancy, weights ``[B, V]`` or None)."""
         batch = {"images": tensor.to(self.device), "views": tuple(views),
                  "cameras": None if cameras is None else cameras.to(self.device)}
-        probs, out = probabilities(lambda b: self.model(b["images"], b["views"], cameras=b["cameras"]), batch,
-                                   self.spec.eval.symmetries)
+        probs, out = probabilities(lambda b: forward(self.model, b, self.precision), batch, self.spec.eval.symmetries)
         probs = probs.cpu().numpy()
         occupancy = self.postproc(probs, self.threshold)
         weights = None if out.weights is None else out.weights.float().cpu().numpy()

@@ -400,14 +400,16 @@ def make_server(
 
 
 def serve(
-    checkpoint: Union[str, Path], host: str = "127.0.0.1", port: int = 8000, out_dir: Optional[Union[str, Path]] = None
+    checkpoint: Union[str, Path], host: str = "127.0.0.1", port: int = 8000, out_dir: Optional[Union[str, Path]] = None,
+    precision: Optional[str] = None,
 ) -> None:
     check_port(port)  # what can be checked before the model loads
     if out_dir:
         check_output_folder(Path(out_dir))
-    pipeline = ReconstructionPipeline.from_checkpoint(checkpoint)
+    pipeline = ReconstructionPipeline.from_checkpoint(checkpoint, precision=precision)
     server = make_server(pipeline, host, port, out_dir, log=lambda line: print(line, file=sys.stderr, flush=True))
-    print(f"recon serve: {server.url} (results in {server.out_dir}; Ctrl-C stops)", flush=True)
+    print(f"recon serve: {server.url} (results in {server.out_dir}; the model in {pipeline.precision.describe()}; "
+          "Ctrl-C stops)", flush=True)
     try:
         server.serve_forever()
     except KeyboardInterrupt:

@@ -1,14 +1,17 @@
-"""Where training runs and in what precision: the device, autocast and the gradient scaler."""
+"""Where a model runs and in what precision: the device, training's autocast and gradient scaler,
+and inference's precision (``eval.precision``)."""
 
 from __future__ import annotations
 
 import contextlib
 import gc
 import os
+from dataclasses import dataclass
+from typing import Optional, get_args
 
 import torch
 
-from ..config.schema import TrainSpec
+from ..config.schema import InferencePrecision, TrainSpec
 from ..contracts.errors import PipelineError
 from ..model.functional import is_channels_last_3d
 
@@ -36,10 +39,18 @@ def pick_device(name: str) -> torch.device:
     return device
 
 
+def _cpu_has(*features: str) -> bool:
+    capabilities = torch.cpu.get_capabilities() if hasattr(torch.cpu, "get_capabilities") else {}
+    return any(capabilities.get(f) for f in features)
+
+
 def native_bfloat16() -> bool:
     """Whether this CPU computes bfloat16 itself (oneDNN's AVX512-BF16 or AMX kernels)."""
-    capabilities = torch.cpu.get_capabilities() if hasattr(torch.cpu, "get_capabilities") else {}
-    return bool(capabilities.get("avx512_bf16") or capabilities.get("amx_bf16"))
+    return _cpu_has("avx512_bf16", "amx_bf16")
+
+
+def _native_on_cpu(dtype: torch.dtype) -> bool:
+    return native_bfloat16() if dtype == torch.bfloat16 else _cpu_has("avx512_fp16", "amx_fp16")
 
 
 def amp_dtype(train: TrainSpec, device: torch.device):
@@ -51,6 +62,70 @@ def amp_dtype(train: TrainSpec, device: torch.device):
         return torch.float16
     wanted = native_bfloat16() if train.amp_cpu_bfloat16 == "auto" else train.amp_cpu_bfloat16
     return torch.bfloat16 if wanted else None
+
+
+@dataclass(frozen=True)
+class Precision:
+    """What a model computes in on ``device``: float32 (``dtype`` None), or autocast to ``dtype``.
+
+    Autocast runs the convolutions and matrix products in ``dtype`` and keeps its float32 list
+    (losses, reductions such as ``binary_cross_entropy_with_logits``) in float32; recon's losses,
+    the logits handed to metrics and the averages over turns are cast to float32 besides.
+    """
+
+    device: torch.device
+    dtype: Optional[torch.dtype] = None
+    asked: str = "float32"  # as the setting gave it (auto, or a precision's name)
+    why: str = ""  # why ``auto`` chose it, or what to know about the choice
+
+    @property
+    def name(self) -> str:
+        return "float32" if self.dtype is None else str(self.dtype).removeprefix("torch.")
+
+    def autocast(self):
+        if self.dtype is None:
+            return contextlib.nullcontext()
+        return torch.autocast(device_type=self.device.type, dtype=self.dtype)
+
+    def record(self) -> dict:
+        """What report.json and bench's JSON keep of the choice."""
+        return {"precision": self.name, "asked": self.asked, "device": str(self.device), "why": self.why}
+
+    def describe(self, setting: str = "eval.precision") -> str:
+        return f"{self.name} on {self.device} ({setting} {self.asked}" + (f": {self.why})" if self.why else ")")
+
+
+def training_precision(train: TrainSpec, device: torch.device) -> Precision:
+    """Training's precision (``train.amp``, ``train.amp_cpu_bfloat16``): see :func:`amp_dtype`."""
+    return Precision(device, amp_dtype(train, device), "train.amp")
+
+
+INFERENCE_PRECISIONS: tuple[str, ...] = get_args(InferencePrecision)
+_DTYPES = {"float32": None, "bfloat16": torch.bfloat16, "float16": torch.float16}
+
+
+def inference_precision(asked: str, device: torch.device) -> Precision:
+    """``eval.precision`` on ``device``. ``auto``: bfloat16 on a CPU that computes it natively (the
+    detection training's ``amp_cpu_bfloat16: auto`` reads), float32 on one that does not (emulated
+    bfloat16 is slower than float32 there); on CUDA bfloat16 where the GPU has it (float32's range:
+    no logit or activation overflows), else float16; float32 elsewhere."""
+    if asked not in INFERENCE_PRECISIONS:
+        raise PipelineError(f"eval.precision: {asked!r} is not a precision; use {', '.join(INFERENCE_PRECISIONS)}")
+    if asked != "auto":
+        dtype = _DTYPES[asked]
+        emulated = device.type == "cpu" and dtype is not None and not _native_on_cpu(dtype)
+        why = f"this CPU has no native {asked}: emulated, slower than float32" if emulated else ""
+        return Precision(device, dtype, asked, why)
+    if device.type == "cuda":
+        # Ampere (compute capability 8) and later, and ROCm's GPUs; earlier ones only emulate it.
+        if torch.version.hip or torch.cuda.get_device_capability(device)[0] >= 8:
+            return Precision(device, torch.bfloat16, asked, "this GPU computes bfloat16")
+        return Precision(device, torch.float16, asked, "this GPU has no bfloat16")
+    if device.type == "cpu":
+        if native_bfloat16():
+            return Precision(device, torch.bfloat16, asked, "this CPU has native bfloat16")
+        return Precision(device, None, asked, "this CPU has no native bfloat16")
+    return Precision(device, None, asked, f"no reduced precision on {device.type}")
 
 
 def precision_note(train: TrainSpec, device: torch.device) -> str:
@@ -65,10 +140,7 @@ def precision_note(train: TrainSpec, device: torch.device) -> str:
 
 
 def autocast(train: TrainSpec, device: torch.device):
-    dtype = amp_dtype(train, device)
-    if dtype is None:
-        return contextlib.nullcontext()
-    return torch.autocast(device_type=device.type, dtype=dtype)
+    return training_precision(train, device).autocast()
 
 
 def grad_scaler(train: TrainSpec, device: torch.device) -> torch.amp.GradScaler:

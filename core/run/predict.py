@@ -9,18 +9,18 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from ..config.schema import TrainSpec
 from ..contracts.geometry import view_symmetries
 from ..model.reconstructor import ReconOutput
-from .device import autocast
+from .device import Precision
 from .loader import to_device
 
 
-def forward(model: torch.nn.Module, batch: dict, train: TrainSpec, device: torch.device) -> ReconOutput:
-    """The model's output for a batch on ``device``, under the run's autocast, logits as float32."""
+def forward(model: torch.nn.Module, batch: dict, precision: Precision) -> ReconOutput:
+    """The model's output for a batch on the precision's device, in that precision (training's
+    or inference's), logits as float32."""
     bare = getattr(model, "module", model)  # a DDP wrapper runs the forward; the stages live inside it
     masks = batch.get("masks") if getattr(bare.encoder, "uses_masks", False) else None
-    with autocast(train, device):
+    with precision.autocast():
         out = model(batch["images"], batch["views"], masks=masks, cameras=batch.get("cameras"))
     return out._replace(logits=out.logits.float())
 
@@ -29,23 +29,22 @@ def forward(model: torch.nn.Module, batch: dict, train: TrainSpec, device: torch
 def predict(
     model: torch.nn.Module,
     loader: DataLoader,
-    train: TrainSpec,
-    device: torch.device,
+    precision: Precision,
     views: Sequence[str] | None = None,
     symmetries: bool = False,
 ) -> Iterator[tuple[dict, np.ndarray, ReconOutput]]:
     """``(batch, probabilities [B, R, R, R] float32 numpy, the model's output on the device)`` for
-    each batch.
+    each batch, on the precision's device.
 
     ``views`` keeps only those views of each batch (evaluation by number of views);
     ``symmetries`` averages the probabilities over the views' symmetries (:func:`turned_probabilities`).
     """
     model.eval()
     for batch in loader:
-        batch = to_device(batch, device)
+        batch = to_device(batch, precision.device)
         if views is not None:
             batch = select_views(batch, views)
-        probs, out = probabilities(lambda b: forward(model, b, train, device), batch, symmetries)
+        probs, out = probabilities(lambda b: forward(model, b, precision), batch, symmetries)
         yield batch, probs.cpu().numpy(), out
 
 
