@@ -27,8 +27,9 @@ from ..data.rigs import example_cameras
 from ..evaluation.evaluate import turns
 from ..model.builder import build_loss, build_model, build_postproc
 from ..model.inference import optimise_for_inference
-from ..run.device import fast_layout, make_optimizer, pick_device
+from ..run.device import Precision, fast_layout, inference_precision, make_optimizer, pick_device, training_precision
 from ..run.predict import probabilities
+from .roofline import achieved, flops, machine_peak
 from .timing import peak_memory, wall_seconds
 
 # Samples in the generated dataset that the loader is timed on: a few batches after warm-up.
@@ -56,7 +57,8 @@ class Side:
         return {"masks": self.masks[:n], "cameras": None if self.cameras is None else self.cameras[:n]}
 
 
-def _inputs(spec, batch: int, device: torch.device):
+def random_inputs(spec, batch: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor, Side]:
+    """A random sample ``[1, V, 3, S, S]``, a random batch, and what the model reads beside them (seed 0)."""
     views, size = len(spec.data.views), spec.data.image_size
     g = torch.Generator().manual_seed(0)
     one = torch.randn(1, views, 3, size, size, generator=g)
@@ -74,15 +76,17 @@ def random_init(spec):
 
 
 def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int = 8,
-          bfloat16: bool = False, float16: bool = False, train: bool = True,
-          device: str = "cpu", optimise: bool = True, compile: bool = False, data: bool = True,
-          against: str | None = None) -> dict[str, Any]:
+          precision: Optional[str] = None, train: bool = True, device: str = "cpu", optimise: bool = True,
+          compile: bool = False, data: bool = True, against: str | None = None) -> dict[str, Any]:
+    """Every figure of ``recon bench`` for ``pipeline``: inference in ``precision`` (default: the
+    pipeline's eval.precision) beside its bare encoder, the same in a second precision (float32 beside
+    a reduced one, the device's reduced one beside float32), the roofline, and training in its own
+    precision (train.amp)."""
     spec = random_init(load_pipeline(pipeline, list(overrides)))
     dev = pick_device(device)
     model = build_model(spec).to(dev)
-    dtype = torch.bfloat16 if bfloat16 else torch.float16 if float16 else None
-    autocast = torch.autocast(dev.type, dtype=dtype) if dtype is not None else nullcontext()
-    one, many, side = _inputs(spec, batch, dev)
+    chosen = inference_precision(precision or spec.eval.precision, dev)
+    one, many, side = random_inputs(spec, batch, dev)
     out: dict[str, Any] = {
         "pipeline": spec.name,
         "device": str(dev),
@@ -91,23 +95,44 @@ def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int
         "resolution": spec.data.resolution,
         "batch": batch,
         "threads": torch.get_num_threads(),
-        "autocast": str(dtype).replace("torch.", "") if dtype else None,
+        "precision": chosen.record(),
         "parameters": sum(p.numel() for p in model.parameters()),
     }
-    net, folds = _for_inference(model, many, tuple(spec.data.views), side, optimise)
+    net, folds = for_inference(model, many, tuple(spec.data.views), side, optimise)
     out.update({"optimised": optimise, **folds})
-    out.update(_bench_inference(spec, net, one, many, side, autocast, repeats, dev, compile))
+    out.update(_bench_inference(spec, net, one, many, side, chosen, repeats, dev, compile))
+    out.update(_bench_precisions(spec, net, one, many, side, chosen, out, repeats, dev))
     if against:
-        out.update(_bench_against(spec, net, against, one, many, side, autocast, repeats, dev, optimise))
+        out.update(_bench_against(spec, net, against, one, many, side, chosen, repeats, dev, optimise))
     trainable = [p for p in model.parameters() if p.requires_grad]
     if train and trainable:
-        out.update(_bench_training(spec, model, many, side, autocast, max(2, repeats // 2), dev))
+        out.update(_bench_training(spec, model, many, side, training_precision(spec.train, dev),
+                                   max(2, repeats // 2), dev))
     if data:
         out.update(_bench_data(spec, out.get("train_samples_s")))
     return out
 
 
-def _bench_inference(spec, net, one, many, side, autocast, repeats, device, compile) -> dict[str, Any]:
+def _time_model(spec, net, one, many, side: Side, precision: Precision, repeats: int, device) -> dict[str, float]:
+    """The bare encoder and the model on one sample and on the batch, in ``precision``."""
+    views = tuple(spec.data.views)
+
+    def run_model(x):
+        return net(x, views, **side.of(len(x)))
+
+    def run_encoder(x):
+        return net.encoder.encode(x, side.masks[: len(x)])
+
+    with torch.inference_mode(), precision.autocast():
+        return {
+            "encoder_s": wall_seconds(lambda: run_encoder(one), repeats, device=device),
+            "model_s": wall_seconds(lambda: run_model(one), repeats, device=device),
+            "batch_encoder_s": wall_seconds(lambda: run_encoder(many), max(2, repeats // 2), warmup=1, device=device),
+            "batch_model_s": wall_seconds(lambda: run_model(many), max(2, repeats // 2), warmup=1, device=device),
+        }
+
+
+def _bench_inference(spec, net, one, many, side, precision: Precision, repeats, device, compile) -> dict[str, Any]:
     views = tuple(spec.data.views)
     chain = build_postproc(spec)
     threshold = spec.eval.threshold if isinstance(spec.eval.threshold, float) else 0.5
@@ -116,17 +141,11 @@ def _bench_inference(spec, net, one, many, side, autocast, repeats, device, comp
         start = time.perf_counter()
         compiled = torch.compile(net)
         try:
-            with torch.inference_mode():
+            with torch.inference_mode(), precision.autocast():
                 compiled(one, views, **side.of(1))
             net, out["compile_s"] = compiled, time.perf_counter() - start
         except Exception as e:  # dynamo's errors have no common base; the figures then stay eager
             out["compile_error"] = f"{type(e).__name__}: {str(e).strip().splitlines()[0]}"
-
-    def run_model(x):
-        return net(x, views, **side.of(len(x)))
-
-    def run_encoder(x):
-        return net.encoder.encode(x, side.masks[: len(x)])
 
     def full(x):  # as evaluation and `recon reconstruct` run it, over the declared turns
         batch = {"images": x, "views": views, **side.of(len(x))}
@@ -134,31 +153,75 @@ def _bench_inference(spec, net, one, many, side, autocast, repeats, device, comp
                                  spec.eval.symmetries)
         return chain(probs.cpu().numpy(), threshold)
 
-    with torch.inference_mode(), autocast, peak_memory(device) as peak:
-        enc1 = wall_seconds(lambda: run_encoder(one), repeats, device=device)
-        mod1 = wall_seconds(lambda: run_model(one), repeats, device=device)
-        full1 = wall_seconds(lambda: full(one), repeats, device=device)
-        encb = wall_seconds(lambda: run_encoder(many), max(2, repeats // 2), warmup=1, device=device)
-        modb = wall_seconds(lambda: run_model(many), max(2, repeats // 2), warmup=1, device=device)
+    with peak_memory(device) as peak:
+        times = _time_model(spec, net, one, many, side, precision, repeats, device)
+        with torch.inference_mode(), precision.autocast():
+            full1 = wall_seconds(lambda: full(one), repeats, device=device)
     batch = len(many)
     out.update(
         {
-            "encoder_s": enc1,
-            "model_s": mod1,
+            **times,
             "model_postproc_s": full1,
             "turns": turns(spec),
-            "model_over_encoder": mod1 / enc1,
-            "model_postproc_over_encoder": full1 / enc1,
-            "throughput_samples_s": batch / modb,
-            "encoder_throughput_samples_s": batch / encb,
-            "batch_model_over_encoder": modb / encb,
+            "model_over_encoder": times["model_s"] / times["encoder_s"],
+            "model_postproc_over_encoder": full1 / times["encoder_s"],
+            "throughput_samples_s": batch / times["batch_model_s"],
+            "encoder_throughput_samples_s": batch / times["batch_encoder_s"],
+            "batch_model_over_encoder": times["batch_model_s"] / times["batch_encoder_s"],
             "peak_memory_inference_mib": peak["mib"],
         }
     )
     return out
 
 
-def _for_inference(model, images, views, side: Side, optimise: bool) -> tuple[torch.nn.Module, dict[str, Any]]:
+def second_precision(chosen: Precision) -> Precision:
+    """What inference in ``chosen`` is timed beside: float32 beside a reduced precision; beside
+    float32, the device's reduced one (auto's choice on CUDA, bfloat16 on a CPU)."""
+    if chosen.dtype is not None:
+        return inference_precision("float32", chosen.device)
+    return inference_precision("auto" if chosen.device.type == "cuda" else "bfloat16", chosen.device)
+
+
+TIMES = ("encoder_s", "model_s", "batch_encoder_s", "batch_model_s")
+
+
+def _bench_precisions(spec, net, one, many, side, chosen: Precision, figures: dict[str, Any], repeats,
+                      device) -> dict[str, Any]:
+    """The model in ``chosen`` (``figures``) and in :func:`second_precision`, timed in this process,
+    each beside the machine's peak in its precision: the reduced one's speed-up, and the roofline."""
+    other = second_precision(chosen)
+    times = {chosen.name: {k: figures[k] for k in TIMES},
+             other.name: _time_model(spec, net, one, many, side, other, repeats, device)}
+    reduced, full = (chosen, other) if other.dtype is None else (other, chosen)
+    views = tuple(spec.data.views)
+    two = torch.cat([one, one])  # counted on two samples: the counter misses the oneDNN call a batch of one takes
+    with torch.inference_mode():
+        encoder_gflop = flops(lambda: net.encoder.encode(two, side.masks[:2])) / 2e9
+        model_gflop = flops(lambda: net(two, views, **side.of(2))) / 2e9
+    peaks = {p.name: machine_peak(p.dtype, device) for p in (chosen, other)}
+    fractions = {
+        name: {
+            f"{part}_{at}": achieved(gflop, n, t[f"{prefix}{part}_s"], peaks[name])
+            for part, gflop in (("encoder", encoder_gflop), ("model", model_gflop))
+            for at, n, prefix in (("one_sample", 1, ""), ("batch", len(many), "batch_"))
+        }
+        for name, t in times.items()
+    }
+    return {
+        "second_precision": other.record(),
+        "precisions": times,
+        "reduced_speedup": {
+            "precision": reduced.name,
+            "one_sample": times[full.name]["model_s"] / times[reduced.name]["model_s"],
+            "batch": times[full.name]["batch_model_s"] / times[reduced.name]["batch_model_s"],
+            "encoder_one_sample": times[full.name]["encoder_s"] / times[reduced.name]["encoder_s"],
+        },
+        "roofline": {"peak": peaks, "encoder_gflop": encoder_gflop, "model_gflop": model_gflop,
+                     "achieved": fractions},
+    }
+
+
+def for_inference(model, images, views, side: Side, optimise: bool) -> tuple[torch.nn.Module, dict[str, Any]]:
     """The model as `recon reconstruct` runs it (``optimise``) or as trained, and what folding did."""
     model.eval()
     if not optimise:
@@ -174,8 +237,10 @@ def _for_inference(model, images, views, side: Side, optimise: bool) -> tuple[to
     }
 
 
-def _bench_against(spec, net, other: str, one, many, side, autocast, repeats, device, optimise) -> dict[str, Any]:
-    """Another pipeline's model on the same images, timed beside this one's, each prepared alike."""
+def _bench_against(spec, net, other: str, one, many, side, chosen: Precision, repeats, device,
+                   optimise) -> dict[str, Any]:
+    """Another pipeline's model on the same images, prepared alike and in float32 as published,
+    timed beside this one's in ``chosen`` and in float32."""
     views = tuple(spec.data.views)
     other_spec = random_init(load_pipeline(other, [f"data.image_size={spec.data.image_size}"]))
     if tuple(other_spec.data.views) != views:
@@ -183,34 +248,33 @@ def _bench_against(spec, net, other: str, one, many, side, autocast, repeats, de
             f"bench --against {other}: it takes the views {', '.join(other_spec.data.views)}, "
             f"{spec.name} takes {', '.join(views)}; the two must read the same images"
         )
-    rival, _ = _for_inference(build_model(other_spec).to(device), many, views, side, optimise)
-    with torch.inference_mode(), autocast:
-        mine = wall_seconds(lambda: net(one, views, **side.of(1)), repeats, device=device)
+    rival, _ = for_inference(build_model(other_spec).to(device), many, views, side, optimise)
+
+    def mine():
+        return net(one, views, **side.of(1))
+
+    with torch.inference_mode():
+        with chosen.autocast():
+            ours = wall_seconds(mine, repeats, device=device)
+        ours_float32 = ours if chosen.dtype is None else wall_seconds(mine, repeats, device=device)
         theirs = wall_seconds(lambda: rival(one, views, **side.of(1)), repeats, device=device)
         # The arithmetic of each, so a ratio of times can be read against the ratio of work:
         # counted on two samples, since the counter does not see the oneDNN call that a batch of
         # one takes in recon's Conv3d.
         two = torch.cat([one, one])
-        flops = [_flops(lambda m=m: m(two, views, **side.of(2))) / 2 for m in (net, rival)]
+        work = [flops(lambda m=m: m(two, views, **side.of(2))) / 2 for m in (net, rival)]
     return {
         "against": other_spec.name,
         "against_resolution": other_spec.data.resolution,
         "against_parameters": sum(p.numel() for p in rival.parameters()),
         "against_s": theirs,
-        "against_model_s": mine,
-        "against_over_model": theirs / mine,
-        "model_gflops": flops[0] / 1e9,
-        "against_gflops": flops[1] / 1e9,
+        "against_model_s": ours,
+        "against_model_float32_s": ours_float32,
+        "against_over_model": theirs / ours,
+        "against_over_model_float32": theirs / ours_float32,
+        "model_gflops": work[0] / 1e9,
+        "against_gflops": work[1] / 1e9,
     }
-
-
-def _flops(fn: Callable[[], Any]) -> float:
-    """Floating-point operations of one call (a multiply-add counts two), by PyTorch's counter."""
-    from torch.utils.flop_counter import FlopCounterMode
-
-    with FlopCounterMode(display=False) as counter:
-        fn()
-    return float(counter.get_total_flops())
 
 
 def alternate(runs: dict[str, Callable[[], Any]], repeats: int, rounds: int) -> dict[str, float]:
@@ -274,13 +338,13 @@ def print_step_times(
         print(f"  {name}: {t * 1e3:.0f} ms, {t / times[base]:.2f}x {against}")
 
 
-def _bench_training(spec, model, images, side: Side, autocast, repeats, device) -> dict[str, Any]:
+def _bench_training(spec, model, images, side: Side, precision: Precision, repeats, device) -> dict[str, Any]:
     step, optimizer = training_step(spec, model, images, random_target(spec, images.shape[0], device), side.masks,
-                                    autocast, device, cameras=side.cameras)
+                                    precision.autocast(), device, cameras=side.cameras)
 
     def encoder_step():
         model.zero_grad(set_to_none=True)
-        with autocast:
+        with precision.autocast():
             feats = model.encoder.encode(images, side.masks)
         feats.float().mean().backward()
 
@@ -291,6 +355,7 @@ def _bench_training(spec, model, images, side: Side, autocast, repeats, device) 
         # parameters, not with the images (the encoder's among them).
         update = wall_seconds(optimizer.step, repeats, warmup=1, device=device)
     return {
+        "train_precision": precision.name,
         "train_step_s": full,
         "encoder_fwd_bwd_s": enc,
         "train_step_over_encoder": full / enc,
@@ -319,90 +384,3 @@ def _bench_data(spec, train_samples_s: float | None) -> dict[str, Any]:
     if train_samples_s:
         out["loader_over_training"] = loader / train_samples_s
     return out
-
-
-def print_table(result: dict[str, Any]) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(
-        "measure",
-        "value",
-        title=f"recon bench: {result['pipeline']} on {result['device']} "
-        f"({result['views']} views, {result['image_size']} px, {result['resolution']}^3, "
-        f"{result['threads']} threads, autocast {result['autocast'] or 'off'})",
-    )
-    rows = [
-        (
-            "inference, 1 sample: model / bare encoder",
-            f"{result['model_over_encoder']:.3f}x "
-            f"({result['model_s'] * 1e3:.1f} ms / {result['encoder_s'] * 1e3:.1f} ms)",
-        ),
-        (
-            "  with post-processing"
-            + (f", averaged over {result['turns']} turns (eval.symmetries)" if result["turns"] > 1 else "")
-            + " / bare encoder",
-            f"{result['model_postproc_over_encoder']:.3f}x",
-        ),
-        (
-            f"throughput, batch {result['batch']}",
-            f"{result['throughput_samples_s']:.2f} samples/s "
-            f"({result['batch_model_over_encoder']:.3f}x the encoder's time)",
-        ),
-        ("peak memory, inference", f"{result['peak_memory_inference_mib']:.0f} MiB"),
-    ]
-    if result["optimised"]:
-        folds = "undone: it changed the output" if result["fold_undone"] else f"{result['folded_batchnorms']}"
-        rows.append(
-            (
-                "inference as `recon reconstruct` runs it: channels-last, batch norms folded (max |change| of logits)",
-                f"{folds} ({result['fold_bn_max_abs_diff']:.2e})",
-            )
-        )
-    else:
-        rows.append(("inference", "eager, the model as trained (--eager)"))
-    if "against_s" in result:
-        rows.append(
-            (
-                f"{result['against']} on the same sample ({result['against_resolution']}^3) / this model",
-                f"{result['against_over_model']:.2f}x ({result['against_s'] * 1e3:.1f} ms / "
-                f"{result['against_model_s'] * 1e3:.1f} ms)",
-            )
-        )
-        rows.append(
-            (
-                "  their arithmetic per sample",
-                f"{result['against_gflops'] / result['model_gflops']:.2f}x "
-                f"({result['against_gflops']:.1f} / {result['model_gflops']:.1f} GFLOP)",
-            )
-        )
-    if "compile_s" in result:
-        rows.append(("torch.compile, first call", f"{result['compile_s']:.1f} s"))
-    if "compile_error" in result:
-        rows.append(("torch.compile failed (eager figures)", result["compile_error"]))
-    if "train_step_s" in result:
-        rows += [
-            (
-                "training step / encoder fwd+bwd",
-                f"{result['train_step_over_encoder']:.3f}x "
-                f"({result['train_step_s']:.3f} s / {result['encoder_fwd_bwd_s']:.3f} s)",
-            ),
-            (
-                "  of it the optimizer's update / encoder fwd+bwd",
-                f"{result['optimizer_step_s'] / result['encoder_fwd_bwd_s']:.3f}x ({result['optimizer_step_s']:.3f} s)",
-            ),
-            ("training samples/s", f"{result['train_samples_s']:.2f}"),
-            ("peak memory, training steps", f"{result['peak_memory_training_mib']:.0f} MiB"),
-        ]
-    if "loader_samples_s" in result:
-        rows += [
-            (
-                f"loader samples/s (batch {result['loader_batch']}, {result['loader_workers']} workers)",
-                f"{result['loader_samples_s']:.1f}"
-                + (f" ({result['loader_over_training']:.1f}x training)" if "loader_over_training" in result else ""),
-            ),
-            ("dataset generation samples/s", f"{result['generation_samples_s']:.1f}"),
-        ]
-    for row in rows:
-        table.add_row(*row)
-    Console().print(table)
