@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from types import SimpleNamespace
 
+import pytest
 import torch
 
 from recon.core import build_model, load_pipeline
@@ -14,7 +15,16 @@ from recon.core.model.inference import fold_batchnorm, optimise_for_inference
 from support import TINY
 
 
-def test_bench_emits_every_figure_as_json(capsys):
+@pytest.fixture
+def small_peak(monkeypatch):
+    """The machine's peak measured on one small product and copy: the figures' plumbing, not the machine."""
+    from recon.core.bench import roofline
+
+    monkeypatch.setattr(roofline, "LARGEST", {"cpu": roofline.SMALLEST})
+    monkeypatch.setattr(roofline, "COPY_MIB", {"cpu": 4})
+
+
+def test_bench_emits_every_figure_as_json(capsys, small_peak):
     sets = [a for s in TINY for a in ("--set", s)]
     assert main(["bench", "--pipeline", "enhanced_pix2vox_cpu", *sets, "--repeats", "1", "--batch", "2",
                  "--json"]) == 0
@@ -22,10 +32,42 @@ def test_bench_emits_every_figure_as_json(capsys):
     for key in ("model_over_encoder", "model_postproc_over_encoder", "throughput_samples_s",
                 "peak_memory_inference_mib", "train_step_over_encoder", "optimizer_step_s", "train_samples_s",
                 "peak_memory_training_mib", "loader_samples_s", "loader_over_training", "generation_samples_s",
-                "folded_batchnorms", "fold_bn_max_abs_diff", "device"):
+                "folded_batchnorms", "fold_bn_max_abs_diff", "device", "precision", "train_precision",
+                "precisions", "reduced_speedup", "roofline"):
         assert key in result, key
     assert result["optimised"] and result["folded_batchnorms"] > 0 and result["fold_bn_max_abs_diff"] < 1e-3
     assert not result["fold_undone"] and result["turns"] == 1
+
+
+def test_bench_times_both_precisions_against_the_machines_peak(capsys, small_peak):
+    sets = [a for s in TINY for a in ("--set", s)]
+    assert main(["bench", "--pipeline", "enhanced_pix2vox_cpu", *sets, "--repeats", "1", "--batch", "2",
+                 "--no-train", "--no-data", "--precision", "bfloat16", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["precision"]["precision"] == "bfloat16" and result["second_precision"]["precision"] == "float32"
+    times, speedup, roof = result["precisions"], result["reduced_speedup"], result["roofline"]
+    assert times["bfloat16"]["model_s"] == result["model_s"]  # the headline figures are the chosen precision's
+    assert speedup["precision"] == "bfloat16"
+    assert speedup["one_sample"] == pytest.approx(times["float32"]["model_s"] / times["bfloat16"]["model_s"])
+    assert speedup["batch"] == pytest.approx(times["float32"]["batch_model_s"] / times["bfloat16"]["batch_model_s"])
+    assert 0 < roof["encoder_gflop"] < roof["model_gflop"]
+    for name in ("float32", "bfloat16"):
+        peak = roof["peak"][name]
+        assert peak["peak_gflop_s"] == max(peak["matmul_gflop_s"], peak["conv_gflop_s"]) > 0 and peak["copy_gb_s"] > 0
+        done = roof["achieved"][name]
+        # Each fraction is that precision's own time against that precision's own peak.
+        assert done["model_one_sample"] == pytest.approx(roof["model_gflop"] / times[name]["model_s"]
+                                                         / peak["peak_gflop_s"])
+        assert done["encoder_batch"] == pytest.approx(2 * roof["encoder_gflop"] / times[name]["batch_encoder_s"]
+                                                      / peak["peak_gflop_s"])
+
+
+def test_the_flop_count_is_the_arithmetic_of_the_products():
+    from recon.core.bench.roofline import flops
+
+    linear, conv = torch.nn.Linear(64, 32), torch.nn.Conv2d(3, 8, 3, padding=1)
+    assert flops(lambda: linear(torch.randn(5, 64))) == 2 * 5 * 64 * 32
+    assert flops(lambda: conv(torch.randn(1, 3, 10, 10))) == 2 * 8 * 3 * 9 * 10 * 10
 
 
 def test_bench_times_the_declared_turns(capsys, monkeypatch):
@@ -115,3 +157,59 @@ def test_bench_refuses_a_pipeline_that_reads_other_views(capsys):
               "--set", "model.fuser.type=mean", "--repeats", "1", "--batch", "2", "--no-train", "--no-data",
               "--against", "visual_hull"]) == 2
     assert "the two must read the same images" in capsys.readouterr().err
+
+
+def test_a_resolution_sweep_grows_the_grid_and_says_why_a_point_is_not_run(capsys):
+    sets = [a for s in TINY for a in ("--set", s)]
+    assert main(["bench", "--pipeline", "enhanced_pix2vox_cpu", *sets, "--repeats", "1",
+                 "--sweep", "resolution=16,32,24", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    points = {p["resolution"]: p for p in result["points"]}
+    assert result["axis"] == "resolution" and list(points) == [16, 32, 24]
+    assert points[16]["output_resolution"] == 16 and points[32]["output_resolution"] == 32
+    assert points[32]["gflop"] > points[16]["gflop"] > 0 and points[32]["model_s"] > 0
+    assert points[16]["peak_memory_mib"] > 0
+    assert "16, 32, 64 or 128" in points[24]["error"]
+
+
+def test_a_resolution_sweep_keeps_the_pipelines_ratios():
+    from recon.core.bench.sweep import resolution_overrides
+
+    assert resolution_overrides(load_pipeline("recon_lift_cpu"), 128) == [
+        "data.resolution=128", "model.fuser.params.resolution=64", "model.decoder.params.resolution=128"]
+    assert resolution_overrides(load_pipeline("enhanced_pix2vox"), 32) == [
+        "data.resolution=32", "model.decoder.params.resolution=32"]
+
+
+def test_a_views_sweep_takes_the_table_or_a_rigs_views():
+    from recon.core import PipelineError
+    from recon.core.bench.sweep import views_overrides
+
+    hull = load_pipeline("learned_hull_cpu")
+    assert views_overrides(hull, 3) == ["data.views=[front, left, right]"]
+    with pytest.raises(PipelineError, match="at most 5 views"):
+        views_overrides(hull, 6)
+    rig = load_pipeline("recon_lift_r2n2_cpu")
+    sets = views_overrides(rig, 30)
+    assert sets[:2] == ["data.train_views=null", "data.rig.views=30"]
+    assert load_pipeline("recon_lift_r2n2_cpu", sets).data.views == [f"r2n2_{i:02d}" for i in range(30)]
+    assert load_pipeline("recon_lift_r2n2_cpu", views_overrides(rig, 2)).data.views == ["r2n2_00", "r2n2_01"]
+
+
+def test_a_views_sweep_times_a_fuser_of_any_views(capsys):
+    sets = [a for s in TINY + ["model.fuser.type=mean"] for a in ("--set", s)]
+    assert main(["bench", "--pipeline", "enhanced_pix2vox_cpu", *sets, "--repeats", "1",
+                 "--sweep", "views=1,5,6"]) == 0
+    out = capsys.readouterr().out
+    assert "recon bench --sweep views" in out and "not run at views 6:" in out and "at most 5 views" in out
+
+
+@pytest.mark.parametrize("sweep, message", [
+    ("views=1,2", "serves only the 5 views it is built for"),
+    ("depth=1,2", "AXIS one of resolution, views"),
+    ("views=1,two", "whole numbers from 1"),
+])
+def test_a_sweep_that_cannot_run_is_refused(capsys, sweep, message):
+    sets = [a for s in TINY for a in ("--set", s)]
+    assert main(["bench", "--pipeline", "enhanced_pix2vox_cpu", *sets, "--repeats", "1", "--sweep", sweep]) == 2
+    assert message in capsys.readouterr().err
