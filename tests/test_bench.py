@@ -194,6 +194,9 @@ def test_a_views_sweep_takes_the_table_or_a_rigs_views():
     assert sets[:2] == ["data.train_views=null", "data.rig.views=30"]
     assert load_pipeline("recon_lift_r2n2_cpu", sets).data.views == [f"r2n2_{i:02d}" for i in range(30)]
     assert load_pipeline("recon_lift_r2n2_cpu", views_overrides(rig, 2)).data.views == ["r2n2_00", "r2n2_01"]
+    # A dataset's own views (R2N2's renderings): the r2n2 rig's names, whose cameras bench reads.
+    shapenet = load_pipeline("enhanced_pix2vox_shapenet")
+    assert views_overrides(shapenet, 12) == [f"data.views=[{', '.join(f'r2n2_{i:02d}' for i in range(12))}]"]
 
 
 def test_a_views_sweep_times_a_fuser_of_any_views(capsys):

@@ -10,7 +10,8 @@ take says why instead, so a sweep over every shipped pipeline shows where each o
 - ``views``: the number of views, for a pipeline whose fuser takes any number. On the five views'
   table it takes up to five (the pipeline's first, then the table's others); a pipeline of a
   camera rig (``data.rig``) takes the rig's first k views, the rig grown to k where it has fewer,
-  through the cameras that ``recon.core.data.rigs.example_cameras`` gives.
+  and one of a dataset's own views (R2N2's) the r2n2 rig's, through the cameras that
+  ``recon.core.data.rigs.example_cameras`` gives.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from typing import Any, Optional
 
 import torch
 
+from ..config.data import RigSpec
 from ..config.loader import load_pipeline
 from ..contracts.errors import PipelineError, ReconError
 from ..contracts.geometry import VIEW_NAMES
@@ -71,18 +73,20 @@ def resolution_overrides(spec, resolution: int) -> list[str]:
 
 def views_overrides(spec, count: int) -> list[str]:
     """The ``--set`` overrides that give ``spec`` ``count`` views."""
-    names = spec.data.rig.view_names()
     sets = [] if spec.data.train_views is None else ["data.train_views=null"]  # training's draw, not timed here
-    if names is None:
+    rig = spec.data.rig
+    if rig.type == "orthographic5" and all(v in VIEW_NAMES for v in spec.data.views):
         order = list(spec.data.views) + [v for v in VIEW_NAMES if v not in spec.data.views]
         if count > len(order):
             raise PipelineError(f"{spec.name} reads the five views' table ({', '.join(VIEW_NAMES)}), so at most "
                                 f"{len(order)} views; more take a camera rig (data.rig, as recon_lift_r2n2_cpu's)")
         return sets + [f"data.views=[{', '.join(order[:count])}]"]
-    if count > len(names):
+    if rig.type == "orthographic5":  # a dataset's own views (R2N2's): the r2n2 rig's cameras, as example_cameras
+        rig = RigSpec(type="r2n2", views=max(count, rig.count))
+    elif count > rig.count:
         sets.append(f"data.rig.views={count}")
-        names = spec.data.rig.model_copy(update={"views": count}).view_names()
-    return sets + [f"data.views=[{', '.join(names[:count])}]"]
+        rig = rig.model_copy(update={"views": count})
+    return sets + [f"data.views=[{', '.join(rig.view_names()[:count])}]"]
 
 
 def _check_any_views(spec, model) -> None:
