@@ -32,6 +32,7 @@ TINY = [
     "model.decoder.params={resolution: 16, hidden: 64, base: 8, channels: [8, 4]}",
     "train.epochs=2", "train.batch_size=4", "train.accumulation_steps=2", "train.lr=0.001", "train.device=cpu",
     "eval.batch_size=4", "eval.report_samples=2",
+    "eval.precision=float32",  # the same figures on a CPU with native bfloat16, where auto would take it
 ]
 
 
@@ -42,14 +43,14 @@ def tiny_spec(*extra: str):
 # The visual hull (nothing to train) on the tiny dataset.
 TINY_HULL = [
     "data.resolution=16", "data.image_size=32", "data.samples=24", "data.points=64", "data.num_workers=0",
-    "data.split={train: 0.5, val: 0.25, test: 0.25}", "train.device=cpu", "eval.batch_size=4",
+    "data.split={train: 0.5, val: 0.25, test: 0.25}", "train.device=cpu", "eval.batch_size=4", "eval.precision=float32",
 ]
 
 
 # An untrained CPU-pipeline model at 32 px and 32^3, for the reconstruction and serve tests.
 UNTRAINED = [
     "data.image_size=32", "data.resolution=32", "model.decoder.params.resolution=32",
-    "model.decoder.params.hidden=32", "model.fuser.params.hidden=16", "data.num_workers=0",
+    "model.decoder.params.hidden=32", "model.fuser.params.hidden=16", "data.num_workers=0", "eval.precision=float32",
 ]
 
 

@@ -70,7 +70,7 @@ def test_the_flop_count_is_the_arithmetic_of_the_products():
     assert flops(lambda: conv(torch.randn(1, 3, 10, 10))) == 2 * 8 * 3 * 9 * 10 * 10
 
 
-def test_bench_times_the_declared_turns(capsys, monkeypatch):
+def test_bench_times_the_declared_turns(capsys, monkeypatch, small_peak):
     from recon.core.run import predict as loop
 
     calls = []
@@ -78,9 +78,12 @@ def test_bench_times_the_declared_turns(capsys, monkeypatch):
     monkeypatch.setattr(loop, "turned_probabilities", lambda run, batch: calls.append(1) or turned(run, batch))
     sets = [a for s in TINY + ["eval.symmetries=true"] for a in ("--set", s)]
     assert main(["bench", "--pipeline", "enhanced_pix2vox_cpu", *sets, "--repeats", "1", "--batch", "2",
-                 "--no-train", "--no-data", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["turns"] == 8
+                 "--no-train", "--no-data", "--precision", "float32", "--no-second-precision", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["turns"] == 8
     assert len(calls) == 3  # two warm-up calls and one timed
+    assert list(result["precisions"]) == list(result["roofline"]["peak"]) == ["float32"]
+    assert "reduced_speedup" not in result
 
 
 def test_folding_keeps_the_output():

@@ -77,11 +77,12 @@ def random_init(spec):
 
 def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int = 8,
           precision: Optional[str] = None, train: bool = True, device: str = "cpu", optimise: bool = True,
-          compile: bool = False, data: bool = True, against: str | None = None) -> dict[str, Any]:
+          compile: bool = False, data: bool = True, against: str | None = None,
+          second: bool = True) -> dict[str, Any]:
     """Every figure of ``recon bench`` for ``pipeline``: inference in ``precision`` (default: the
-    pipeline's eval.precision) beside its bare encoder, the same in a second precision (float32 beside
-    a reduced one, the device's reduced one beside float32), the roofline, and training in its own
-    precision (train.amp)."""
+    pipeline's eval.precision) beside its bare encoder, the same in a ``second`` precision (float32
+    beside a reduced one, the device's reduced one beside float32), the roofline, and training in
+    its own precision (train.amp)."""
     spec = random_init(load_pipeline(pipeline, list(overrides)))
     dev = pick_device(device)
     model = build_model(spec).to(dev)
@@ -101,7 +102,7 @@ def bench(pipeline: str, overrides: list[str] = (), repeats: int = 5, batch: int
     net, folds = for_inference(model, many, tuple(spec.data.views), side, optimise)
     out.update({"optimised": optimise, **folds})
     out.update(_bench_inference(spec, net, one, many, side, chosen, repeats, dev, compile))
-    out.update(_bench_precisions(spec, net, one, many, side, chosen, out, repeats, dev))
+    out.update(_bench_precisions(spec, net, one, many, side, chosen, out, repeats, dev, second))
     if against:
         out.update(_bench_against(spec, net, against, one, many, side, chosen, repeats, dev, optimise))
     trainable = [p for p in model.parameters() if p.requires_grad]
@@ -186,19 +187,20 @@ TIMES = ("encoder_s", "model_s", "batch_encoder_s", "batch_model_s")
 
 
 def _bench_precisions(spec, net, one, many, side, chosen: Precision, figures: dict[str, Any], repeats,
-                      device) -> dict[str, Any]:
-    """The model in ``chosen`` (``figures``) and in :func:`second_precision`, timed in this process,
-    each beside the machine's peak in its precision: the reduced one's speed-up, and the roofline."""
-    other = second_precision(chosen)
-    times = {chosen.name: {k: figures[k] for k in TIMES},
-             other.name: _time_model(spec, net, one, many, side, other, repeats, device)}
-    reduced, full = (chosen, other) if other.dtype is None else (other, chosen)
+                      device, second: bool) -> dict[str, Any]:
+    """The model in ``chosen`` (``figures``) and, if ``second``, in :func:`second_precision`, timed in
+    this process, each beside the machine's peak in its precision: the roofline, and the reduced
+    precision's speed-up."""
+    timed = [chosen] + ([second_precision(chosen)] if second else [])
+    times = {chosen.name: {k: figures[k] for k in TIMES}}
+    for precision in timed[1:]:
+        times[precision.name] = _time_model(spec, net, one, many, side, precision, repeats, device)
     views = tuple(spec.data.views)
     two = torch.cat([one, one])  # counted on two samples: the counter misses the oneDNN call a batch of one takes
     with torch.inference_mode():
         encoder_gflop = flops(lambda: net.encoder.encode(two, side.masks[:2])) / 2e9
         model_gflop = flops(lambda: net(two, views, **side.of(2))) / 2e9
-    peaks = {p.name: machine_peak(p.dtype, device) for p in (chosen, other)}
+    peaks = {p.name: machine_peak(p.dtype, device) for p in timed}
     fractions = {
         name: {
             f"{part}_{at}": achieved(gflop, n, t[f"{prefix}{part}_s"], peaks[name])
@@ -207,18 +209,21 @@ def _bench_precisions(spec, net, one, many, side, chosen: Precision, figures: di
         }
         for name, t in times.items()
     }
-    return {
-        "second_precision": other.record(),
+    out: dict[str, Any] = {
         "precisions": times,
-        "reduced_speedup": {
+        "roofline": {"peak": peaks, "encoder_gflop": encoder_gflop, "model_gflop": model_gflop,
+                     "achieved": fractions},
+    }
+    if second:
+        reduced, full = sorted(timed, key=lambda p: p.dtype is None)  # the reduced one first
+        out["second_precision"] = timed[1].record()
+        out["reduced_speedup"] = {
             "precision": reduced.name,
             "one_sample": times[full.name]["model_s"] / times[reduced.name]["model_s"],
             "batch": times[full.name]["batch_model_s"] / times[reduced.name]["batch_model_s"],
             "encoder_one_sample": times[full.name]["encoder_s"] / times[reduced.name]["encoder_s"],
-        },
-        "roofline": {"peak": peaks, "encoder_gflop": encoder_gflop, "model_gflop": model_gflop,
-                     "achieved": fractions},
-    }
+        }
+    return out
 
 
 def for_inference(model, images, views, side: Side, optimise: bool) -> tuple[torch.nn.Module, dict[str, Any]]:

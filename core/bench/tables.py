@@ -119,7 +119,8 @@ def print_table(result: dict[str, Any]) -> None:
         f"({result['views']} views, {result['image_size']} px, {result['resolution']}^3, "
         f"{result['threads']} threads; inference in {precision['precision']}, --precision {precision['asked']}{why})",
     )
-    rows = _inference_rows(result) + _precision_rows(result) + _roofline_rows(result)
+    rows = _inference_rows(result) + (_precision_rows(result) if "reduced_speedup" in result else [])
+    rows += _roofline_rows(result)
     if "against_s" in result:
         rows += _against_rows(result)
     if "compile_s" in result:

@@ -30,7 +30,7 @@ def run_bench(args: argparse.Namespace) -> int:
         return 0
     result = bench(args.pipeline, args.overrides, repeats=args.repeats, batch=args.batch, precision=args.precision,
                    train=not args.no_train, device=args.device, optimise=not args.eager, compile=args.compile,
-                   data=not args.no_data, against=args.against)
+                   data=not args.no_data, against=args.against, second=not args.no_second_precision)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -62,6 +62,9 @@ def register(sub) -> None:
                    help=f"instead of the other figures, one sample's time, peak memory and FLOPs at each value of "
                         f"AXIS ({', '.join(AXES)}), e.g. resolution=32,64,128 or views=1,2,3,5,8,12,24 "
                         "(repeatable)")
+    p.add_argument("--no-second-precision", action="store_true",
+                   help="time inference in --precision alone, without a second precision beside it (which takes "
+                        "long where the device only emulates it)")
     p.add_argument("--no-train", action="store_true", help="skip the training-step figures")
     p.add_argument("--no-data", action="store_true", help="skip dataset generation and loader figures")
     p.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
