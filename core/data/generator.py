@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
+from typing import Callable, Iterator, Optional, Sequence
 
 import numpy as np
 from pydantic import ValidationError
@@ -34,6 +35,8 @@ from .split import stratified_split
 from .voxelize import voxelize
 
 GENERATOR = "recon.synthetic"
+MESH_GENERATOR = "recon.meshes"  # a dataset of the user's meshes (mesh_dataset.py), written by the same rules
+GENERATORS = (GENERATOR, MESH_GENERATOR)
 # Bump when the same settings would give different samples: a rerun then rewrites them all.
 GENERATOR_VERSION = "1.0"
 PARENT_POLL_S = 0.2
@@ -110,21 +113,21 @@ def generate_sample(settings: Settings, index: int) -> layout.Sample:
     return layout.Sample(layout.sample_id(index), images, masks, voxels, points, meta)
 
 
-def is_complete(root: Path, settings: Settings, index: int) -> bool:
-    """Whether sample ``index`` is on disk whole, made with these settings: each of its files is
-    there with the checksum its ``meta.json`` holds (a truncated or edited file is not)."""
+def is_complete(root: Path, expected: dict, views, index: int) -> bool:
+    """Whether sample ``index`` is on disk whole, made as ``expected`` says (what its ``meta.json``
+    must hold: its settings, and a mesh sample its source file): each of its files is there with
+    the checksum its ``meta.json`` holds (a truncated or edited file is not)."""
     sid = layout.sample_id(index)
     try:
         meta = layout.read_meta(root, sid)
     except DataError:
         return False
-    files = [name for name in layout.sample_files(settings.views) if name != layout.META]
-    return meta.get("settings") == settings.to_json() and not layout.damaged_files(root, sid, meta, files)
+    files = [name for name in layout.sample_files(views) if name != layout.META]
+    return all(meta.get(k) == v for k, v in expected.items()) and not layout.damaged_files(root, sid, meta, files)
 
 
-def _write(root: Path, settings: Settings, index: int) -> int:
-    layout.write_sample(root, generate_sample(settings, index))
-    return index
+def _write(root: Path, make: Callable, item) -> None:
+    layout.write_sample(root, make(item))
 
 
 def _worker_init(parent: int) -> None:
@@ -143,8 +146,38 @@ def _exit_with_parent(parent: int) -> None:
 
 
 class _RateColumn(ProgressColumn):
+    def __init__(self, unit: str):
+        super().__init__()
+        self.unit = unit
+
     def render(self, task) -> Text:
-        return Text(f"{task.speed:.1f} samples/s" if task.speed else "- samples/s", style="progress.data.speed")
+        return Text(f"{task.speed:.1f} {self.unit}/s" if task.speed else f"- {self.unit}/s",
+                    style="progress.data.speed")
+
+
+def run_jobs(job: Callable, items: Sequence, workers: int, console: Console, label: str, unit: str,
+             total: Optional[int] = None) -> Iterator:
+    """``job(item)`` for each item, in ``workers`` processes (0 or 1: in this one), yielding the results
+    as they come (in any order), under a progress bar of ``total`` (default: the items) steps, those
+    not in ``items`` counted done."""
+    total = len(items) if total is None else total
+    columns = (TextColumn(label), BarColumn(), MofNCompleteColumn(), _RateColumn(unit), TimeRemainingColumn())
+    with Progress(*columns, console=console, disable=console.quiet) as bar:
+        task = bar.add_task(label, total=total, completed=total - len(items))
+        if workers <= 1:
+            for item in items:
+                yield job(item)
+                bar.advance(task)
+        else:
+            with multiprocessing.get_context("spawn").Pool(workers, _worker_init, (os.getpid(),)) as pool:
+                for result in pool.imap_unordered(job, items):
+                    yield result
+                    bar.advance(task)
+
+
+def worker_count(workers: Optional[int], jobs: int) -> int:
+    """``workers`` (default: one per CPU core), no more than there are jobs."""
+    return min(os.cpu_count() or 1, jobs) if workers is None else min(workers, jobs)
 
 
 def manifest_for(spec: DataSpec) -> dict:
@@ -188,7 +221,7 @@ def _own_record(root: Path) -> dict | None:
             record = json.loads((root / name).read_text())
         except (OSError, ValueError):
             continue
-        if isinstance(record, dict) and record.get("generator") == GENERATOR:
+        if isinstance(record, dict) and record.get("generator") in GENERATORS:
             return record
     return None
 
@@ -207,8 +240,8 @@ def claim_folder(root: Path, wanted: dict, overwrite: bool) -> dict | None:
         shown = ", ".join(entries[:5]) + (f" and {len(entries) - 5} more" if len(entries) > 5 else "")
         raise DataError(
             f"{root} holds {shown}, and no dataset of recon's generator (a manifest.json with generator "
-            f"{GENERATOR!r}); recon generates only into a new or empty folder or over its own dataset, and deletes "
-            "nothing else: choose another folder"
+            f"{' or '.join(map(repr, GENERATORS))}); recon generates only into a new or empty folder or over its own "
+            "dataset, and deletes nothing else: choose another folder"
         )
     if held != wanted and not overwrite:
         state = "a dataset" if (root / layout.MANIFEST).is_file() and not (root / layout.GENERATING).is_file() \
@@ -244,39 +277,38 @@ def generate_dataset(out: str | os.PathLike, spec: DataSpec | None = None, *, wo
     """
     spec = resolve_spec(spec, overrides)
     settings = Settings.of(spec)
-    root = Path(out)
-    wanted = manifest_for(spec)
+    made_with = {"settings": settings.to_json()}
+    return write_dataset(Path(out), manifest_for(spec), range(spec.samples), partial(generate_sample, settings),
+                         lambda _: made_with, settings.views, workers=workers, progress=progress, overwrite=overwrite)
+
+
+def write_dataset(root: Path, wanted: dict, items: Sequence, make: Callable, expected: Callable[[int], dict],
+                  views, *, workers: int | None, progress: bool, overwrite: bool) -> Path:
+    """Write (or complete) the dataset whose manifest is ``wanted`` into ``root``, by the rules of
+    :func:`generate_dataset`: sample ``i`` is ``make(items[i])`` (``make`` and the items picklable: they
+    go to the worker processes), kept where the folder holds it whole as ``expected(i)`` says."""
+    count = len(items)
     held = claim_folder(root, wanted, overwrite)
     root.mkdir(parents=True, exist_ok=True)
     layout.write_manifest(root, wanted, layout.GENERATING)
     if held is not None and held != wanted:
         (root / layout.MANIFEST).unlink(missing_ok=True)
-        _drop_samples_beyond(root, held, spec.samples)
+        _drop_samples_beyond(root, held, count)
     (root / layout.SAMPLES).mkdir(exist_ok=True)
     layout.remove_temporaries(root)
-    pending = [i for i in range(spec.samples) if not is_complete(root, settings, i)]
-    workers = min(os.cpu_count() or 1, len(pending)) if workers is None else min(workers, len(pending))
+    pending = [item for i, item in enumerate(items) if not is_complete(root, expected(i), views, i)]
+    workers = worker_count(workers, len(pending))
     console = Console(stderr=True, quiet=not progress)
-    columns = (TextColumn("generating"), BarColumn(), MofNCompleteColumn(), _RateColumn(), TimeRemainingColumn())
     start = time.perf_counter()
-    with Progress(*columns, console=console, disable=not progress) as bar:
-        task = bar.add_task("generate", total=spec.samples, completed=spec.samples - len(pending))
-        job = partial(_write, root, settings)
-        if workers <= 1:
-            for i in pending:
-                job(i)
-                bar.advance(task)
-        else:
-            with multiprocessing.get_context("spawn").Pool(workers, _worker_init, (os.getpid(),)) as pool:
-                for _ in pool.imap_unordered(job, pending):
-                    bar.advance(task)
+    for _ in run_jobs(partial(_write, root, make), pending, workers, console, "generating", "samples", count):
+        pass
     elapsed = time.perf_counter() - start
     layout.write_manifest(root, wanted)
     (root / layout.GENERATING).unlink()
     if pending:
         console.print(f"generated {len(pending)} samples in {elapsed:.1f} s "
                       f"({len(pending) / elapsed:.2f} samples/s, {max(workers, 1)} process(es)); "
-                      f"{spec.samples - len(pending)} were already complete")
+                      f"{count - len(pending)} were already complete")
     else:
-        console.print(f"all {spec.samples} samples were already complete")
+        console.print(f"all {count} samples were already complete")
     return root

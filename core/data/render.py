@@ -1,5 +1,5 @@
-"""Rendering of a shape's views by sphere tracing its SDF: the five orthographic views of
-docs/conventions.md, or any camera.
+"""Rendering of a shape's views by sphere tracing its SDF (a mesh's by casting rays at its
+triangles): the five orthographic views of docs/conventions.md, or any camera.
 
 One ray per pixel centre: for the five views cast from the camera's face of the cube along the
 view's direction, for a pinhole camera from its centre through the pixel.
@@ -20,6 +20,7 @@ from ..config.data import BACKGROUND_KINDS as BACKGROUNDS
 from ..contracts.cameras import Camera
 from ..contracts.geometry import VIEWS
 from .pose import Pose
+from .raycast import first_hits
 from .shapes import Shape
 
 PATTERNS: tuple[str, ...] = ("plain", "stripes", "checks", "bands")
@@ -153,8 +154,13 @@ def _surface_colour(local: np.ndarray, look: Appearance) -> np.ndarray:
 
 def shade(shape: Shape, pose: Pose, local: np.ndarray, look: Appearance) -> np.ndarray:
     """RGB in [0, 1] ``[n, 3]`` of local surface points."""
-    normal = shape.gradient(local) @ pose.rotation.T
-    normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
+    return lit(local, shape.gradient(local) @ pose.rotation.T, look)
+
+
+def lit(local: np.ndarray, normal: np.ndarray, look: Appearance) -> np.ndarray:
+    """RGB in [0, 1] ``[n, 3]`` of surface points: their solid texture at the local points, lit along the
+    world normals ``[n, 3]`` (any length)."""
+    normal = normal / np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
     diffuse = np.clip(normal @ np.asarray(look.light), 0.0, 1.0)
     light = look.ambient + (1.0 - look.ambient) * diffuse
     return _surface_colour(local, look) * light[:, None]
@@ -216,10 +222,32 @@ def render_camera(shape: Shape, pose: Pose, look: Appearance, camera: Camera,
     return _rendered(shape, pose, look, *camera.rays(), camera.width, rng)
 
 
+def render_mesh(triangles: np.ndarray, pose: Pose, look: Appearance, camera: Camera,
+                rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`render_camera` of a mesh, its ``triangles`` ``[F, 3, 3]`` placed in the world by ``pose``
+    (whose local frame carries the solid texture): one ray per pixel centre, each face lit flat on
+    the side its ray meets (an open mesh's inside is lit as its outside)."""
+    if camera.width != camera.height:
+        raise ValueError(f"the renderer draws square images, got a {camera.width}x{camera.height} camera")
+    face, points, directions = first_hits(camera, triangles)
+    hit = face >= 0
+    corners = triangles[face[hit]]
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals *= np.where((normals * directions).sum(-1) > 0, -1.0, 1.0)[:, None]
+    return composite(hit, lit(pose.to_local(points), normals, look), look, camera.width, rng)
+
+
 def _rendered(shape: Shape, pose: Pose, look: Appearance, origins: np.ndarray, direction: np.ndarray, size: int,
               rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     hit, local = trace(shape, pose, origins, direction)
+    return composite(hit, shade(shape, pose, local, look), look, size, rng)
+
+
+def composite(hit: np.ndarray, colours: np.ndarray, look: Appearance, size: int,
+              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The uint8 image and mask of a square view: its hit pixels (``hit``, ``[size * size]`` row major)
+    take ``colours`` ``[n_hits, 3]``, the others the look's background, drawn from ``rng``."""
     image = background(look.background, size, rng).reshape(-1, 3)
-    image[hit] = shade(shape, pose, local, look)
+    image[hit] = colours
     mask = np.where(hit, 255, 0).astype(np.uint8).reshape(size, size)
     return to_uint8(image.reshape(size, size, 3)), mask

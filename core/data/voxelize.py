@@ -29,12 +29,17 @@ def voxelize_paper(shape: Shape, pose: Pose, resolution: int, mesh, rng: np.rand
     # Enough points that every surface voxel receives several of them.
     count = 40 * resolution * resolution
     surface = pose.to_world(sample_surface(shape, mesh, count, rng))
-    index = np.clip(np.floor((surface + 0.5) * resolution).astype(int), 0, resolution - 1)
-    shell = np.zeros((resolution,) * 3, dtype=bool)
-    shell[index[:, 0], index[:, 1], index[:, 2]] = True
-    solid = ndimage.binary_fill_holes(shell)
+    solid = ndimage.binary_fill_holes(shell(surface, resolution))
     smooth = ndimage.gaussian_filter(solid.astype(np.float32), sigma=sigma) >= 0.5
     return ndimage.binary_closing(smooth, iterations=1, border_value=0)
+
+
+def shell(points: np.ndarray, resolution: int) -> np.ndarray:
+    """The voxels holding world ``points`` ``[N, 3]``."""
+    index = np.clip(np.floor((points + 0.5) * resolution).astype(int), 0, resolution - 1)
+    grid = np.zeros((resolution,) * 3, dtype=bool)
+    grid[index[:, 0], index[:, 1], index[:, 2]] = True
+    return grid
 
 
 def voxelize(method: str, shape: Shape, pose: Pose, resolution: int, mesh,
