@@ -14,9 +14,12 @@ from .common import print_evaluation
 def cmd_evaluate(args: argparse.Namespace) -> int:
     if (args.run is None) == (args.checkpoint is None):
         raise PipelineError("give exactly one of --run RUN or --checkpoint CKPT")
+    if args.meshes is not None and args.split is not None:
+        raise PipelineError("--meshes evaluates every mesh of the folder: --split does not apply; drop it")
     checkpoint = RunFolder.existing(args.run, need="best").best if args.run is not None else args.checkpoint
     written = evaluate_checkpoint(checkpoint, data=args.data, split=args.split, out=args.out,
-                                  save_predictions=args.save_predictions, quiet=args.quiet, symmetries=args.symmetries)
+                                  save_predictions=args.save_predictions, quiet=args.quiet, symmetries=args.symmetries,
+                                  meshes=args.meshes)
     print_evaluation(written, args.quiet)
     return 0
 
@@ -25,7 +28,11 @@ def register(sub) -> None:
     p = sub.add_parser("evaluate", help="the standard metrics of a trained model on a split, with report.json/html")
     p.add_argument("--run", type=Path, help="a run folder (its checkpoints/best.pt)")
     p.add_argument("--checkpoint", type=Path, help="a checkpoint file")
-    p.add_argument("--data", type=Path, help="dataset folder; default: the one the model was trained on")
+    p.add_argument("--data", type=Path, help="dataset folder; default: the one the model was trained on (with "
+                   "--meshes: where their dataset is written; default: a folder of datasets/)")
+    p.add_argument("--meshes", type=Path, metavar="DIR",
+                   help="evaluate on a folder of meshes (in sub-folders named by kind), rendered through the "
+                        "pipeline's rig and views: report-meshes-<DIR's name>.json/html (docs/meshes.md)")
     p.add_argument("--split", choices=["train", "val", "test"], help="default: the pipeline's eval.split (test)")
     p.add_argument("--out", type=Path, help="folder for the report; default: the run folder")
     p.add_argument("--save-predictions", action="store_true", help="also write predictions.npz")

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import multiprocessing.pool
 import os
 import threading
 import time
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -155,24 +157,28 @@ class _RateColumn(ProgressColumn):
                     style="progress.data.speed")
 
 
-def run_jobs(job: Callable, items: Sequence, workers: int, console: Console, label: str, unit: str,
-             total: Optional[int] = None) -> Iterator:
-    """``job(item)`` for each item, in ``workers`` processes (0 or 1: in this one), yielding the results
+@contextmanager
+def process_pool(workers: int) -> Iterator[Optional[multiprocessing.pool.Pool]]:
+    """A pool of ``workers`` processes, or None for 0 or 1 (the work is then done in this process)."""
+    if workers <= 1:
+        yield None
+        return
+    with multiprocessing.get_context("spawn").Pool(workers, _worker_init, (os.getpid(),)) as pool:
+        yield pool
+
+
+def run_jobs(job: Callable, items: Sequence, pool: Optional[multiprocessing.pool.Pool], console: Console,
+             label: str, unit: str, total: Optional[int] = None) -> Iterator:
+    """``job(item)`` for each item, in the ``pool``'s processes (None: in this one), yielding the results
     as they come (in any order), under a progress bar of ``total`` (default: the items) steps, those
     not in ``items`` counted done."""
     total = len(items) if total is None else total
     columns = (TextColumn(label), BarColumn(), MofNCompleteColumn(), _RateColumn(unit), TimeRemainingColumn())
     with Progress(*columns, console=console, disable=console.quiet) as bar:
         task = bar.add_task(label, total=total, completed=total - len(items))
-        if workers <= 1:
-            for item in items:
-                yield job(item)
-                bar.advance(task)
-        else:
-            with multiprocessing.get_context("spawn").Pool(workers, _worker_init, (os.getpid(),)) as pool:
-                for result in pool.imap_unordered(job, items):
-                    yield result
-                    bar.advance(task)
+        for result in map(job, items) if pool is None else pool.imap_unordered(job, items):
+            yield result
+            bar.advance(task)
 
 
 def worker_count(workers: Optional[int], jobs: int) -> int:
@@ -283,10 +289,12 @@ def generate_dataset(out: str | os.PathLike, spec: DataSpec | None = None, *, wo
 
 
 def write_dataset(root: Path, wanted: dict, items: Sequence, make: Callable, expected: Callable[[int], dict],
-                  views, *, workers: int | None, progress: bool, overwrite: bool) -> Path:
+                  views, *, workers: int | None, progress: bool, overwrite: bool,
+                  pool: Optional[multiprocessing.pool.Pool] = None) -> Path:
     """Write (or complete) the dataset whose manifest is ``wanted`` into ``root``, by the rules of
     :func:`generate_dataset`: sample ``i`` is ``make(items[i])`` (``make`` and the items picklable: they
-    go to the worker processes), kept where the folder holds it whole as ``expected(i)`` says."""
+    go to the worker processes), kept where the folder holds it whole as ``expected(i)`` says. ``pool``:
+    processes already started, used instead of ``workers`` new ones."""
     count = len(items)
     held = claim_folder(root, wanted, overwrite)
     root.mkdir(parents=True, exist_ok=True)
@@ -300,8 +308,9 @@ def write_dataset(root: Path, wanted: dict, items: Sequence, make: Callable, exp
     workers = worker_count(workers, len(pending))
     console = Console(stderr=True, quiet=not progress)
     start = time.perf_counter()
-    for _ in run_jobs(partial(_write, root, make), pending, workers, console, "generating", "samples", count):
-        pass
+    with nullcontext(pool) if pool is not None else process_pool(workers) as used:
+        for _ in run_jobs(partial(_write, root, make), pending, used, console, "generating", "samples", count):
+            pass
     elapsed = time.perf_counter() - start
     layout.write_manifest(root, wanted)
     (root / layout.GENERATING).unlink()

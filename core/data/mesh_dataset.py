@@ -27,7 +27,7 @@ from ..config.data import DataSpec, RigSpec
 from ..contracts.cameras import view_camera
 from ..contracts.errors import DataError
 from . import layout
-from .generator import MESH_GENERATOR, resolve_spec, run_jobs, worker_count, write_dataset
+from .generator import MESH_GENERATOR, process_pool, resolve_spec, run_jobs, worker_count, write_dataset
 from .mesh_files import MeshFile, Surveyed, find_mesh_files, load_mesh, survey
 from .mesh_voxels import voxelize_mesh
 from .pose import random_pose, rest_on_layer
@@ -149,21 +149,24 @@ def generate_mesh_dataset(out: str | os.PathLike, meshes: str | os.PathLike, spe
     folder = Path(meshes).resolve()
     paths = find_mesh_files(folder)
     console = Console(stderr=True, quiet=not progress, highlight=False)
-    read = run_jobs(partial(survey, folder), paths, worker_count(workers, len(paths)), console, "reading", "meshes")
-    surveyed = sorted(read, key=lambda s: s.file.name)
-    usable = [s for s in surveyed if s.skipped is None]
-    skipped = [s for s in surveyed if s.skipped is not None]
-    for s in skipped:
-        console.print(f"[yellow]skipped[/yellow] {escape(s.file.name)}: {escape(s.skipped)}")
-    if not usable:
-        raise DataError(f"none of the {len(paths)} mesh files under {folder} holds a mesh recon can use: "
-                        + "; ".join(f"{s.file.name}: {s.skipped}" for s in skipped))
-    wanted = mesh_manifest(settings, spec, usable, skipped)
-    jobs = [MeshJob(i, s.file) for i, s in enumerate(usable)]
-    made_with = settings.to_json()
-    root = write_dataset(Path(out), wanted, jobs, partial(generate_mesh_sample, settings, folder),
-                         lambda i: {"settings": made_with, "source": source_json(jobs[i].file)}, settings.views,
-                         workers=workers, progress=progress, overwrite=overwrite)
+    # One pool for both passes: starting worker processes costs seconds.
+    workers = worker_count(workers, len(paths))
+    with process_pool(workers) as pool:
+        surveyed = sorted(run_jobs(partial(survey, folder), paths, pool, console, "reading", "meshes"),
+                          key=lambda s: s.file.name)
+        usable = [s for s in surveyed if s.skipped is None]
+        skipped = [s for s in surveyed if s.skipped is not None]
+        for s in skipped:
+            console.print(f"[yellow]skipped[/yellow] {escape(s.file.name)}: {escape(s.skipped)}")
+        if not usable:
+            raise DataError(f"none of the {len(paths)} mesh files under {folder} holds a mesh recon can use: "
+                            + "; ".join(f"{s.file.name}: {s.skipped}" for s in skipped))
+        wanted = mesh_manifest(settings, spec, usable, skipped)
+        jobs = [MeshJob(i, s.file) for i, s in enumerate(usable)]
+        made_with = settings.to_json()
+        root = write_dataset(Path(out), wanted, jobs, partial(generate_mesh_sample, settings, folder),
+                             lambda i: {"settings": made_with, "source": source_json(jobs[i].file)}, settings.views,
+                             workers=workers, progress=progress, overwrite=overwrite, pool=pool)
     console.print(f"{len(usable)} meshes, {len(wanted['fallback'])} of them open or broken (voxelized as their "
                   f"shell, filled where it closes); {len(skipped)} file(s) skipped")
     return root

@@ -210,15 +210,21 @@ def per_views(model, spec: PipelineSpec, root: Path, device: torch.device, split
 
 
 def resolve_threshold(model, spec: PipelineSpec, payload: dict[str, Any], root: Path,
-                      device: torch.device) -> dict[str, Any]:
+                      device: torch.device, has_val: bool = True) -> dict[str, Any]:
     """``{threshold, source, val_sweep}``: the declared threshold, the one chosen on val and stored
-    in the checkpoint, or one chosen on val now."""
+    in the checkpoint, or one chosen on val now (refused where the data has no val split: ``has_val``)."""
     declared = spec.eval.threshold
     if declared != "val":
         return {"threshold": float(declared), "source": "pipeline", "val_sweep": None}
     if (payload.get("threshold_source") == "val" and payload.get("val_sweep_of") == list(spec.eval.sweep)
             and payload.get("val_symmetries", False) == spec.eval.symmetries):
         return {"threshold": float(payload["threshold"]), "source": "val", "val_sweep": payload.get("val_sweep")}
+    if not has_val:
+        raise PipelineError(
+            "the pipeline's eval.threshold is val and the checkpoint holds no threshold chosen on val with these "
+            f"settings (eval.sweep, eval.symmetries), while {root} has no val split to choose one on: evaluate on the "
+            "dataset it was trained on first, or with the symmetries it was trained with"
+        )
     t, sweep = val_threshold(model, spec, root, device)
     return {"threshold": t, "source": "val", "val_sweep": {str(k): v for k, v in sweep.items()}}
 
@@ -233,7 +239,7 @@ class Written:
 
 def output_paths(out: Path, split: str) -> tuple[Path, Path, Path]:
     """report.json, report.html, predictions.npz; another split than test gets a suffix, so
-    evaluating val never overwrites the test report."""
+    evaluating val (or a folder of meshes: ``meshes-<name>``) never overwrites the test report."""
     stem = "report" if split == "test" else f"report-{split}"
     pred = "predictions" if split == "test" else f"predictions-{split}"
     return out / f"{stem}.json", out / f"{stem}.html", out / f"{pred}.npz"
@@ -241,12 +247,15 @@ def output_paths(out: Path, split: str) -> tuple[Path, Path, Path]:
 
 def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split: Optional[str] = None,
                         out: Optional[Path] = None, save_predictions: bool = False,
-                        quiet: bool = False, symmetries: Optional[bool] = None) -> Written:
+                        quiet: bool = False, symmetries: Optional[bool] = None,
+                        meshes: Optional[Path] = None) -> Written:
     """Evaluate a checkpoint and write its report (and predictions) into ``out``: by default the
     run folder the checkpoint belongs to, else the checkpoint's folder. ``symmetries`` overrides
-    the stored pipeline's ``eval.symmetries``."""
+    the stored pipeline's ``eval.symmetries``. ``meshes``: a folder of meshes, rendered as the
+    pipeline's data (into ``data``, by default a folder of datasets/) and evaluated whole, its
+    report ``report-meshes-<folder name>.json``."""
     from ..run.checkpoint import load_model, read_checkpoint
-    from ..run.datasets import dataset_root, ensure_dataset
+    from ..run.datasets import dataset_root, ensure_dataset, mesh_test_set
     from ..run.device import fast_layout, pick_device
     from ..run.run_folder import RunFolder
     from .report import write_html_report, write_json
@@ -260,20 +269,26 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
     # A model trained on a GPU is still evaluated on a machine without one.
     device = pick_device(spec.train.device if torch.cuda.is_available() else "cpu")
     fast_layout(model.to(device), device)
-    root = Path(data) if data is not None else Path(payload.get("data_root") or dataset_root(spec))
+    if meshes is not None:
+        spec, root = mesh_test_set(spec, meshes, data, progress=not quiet)
+        split = "test"
+    else:
+        root = Path(data) if data is not None else Path(payload.get("data_root") or dataset_root(spec))
     ensure_dataset(spec, root, progress=not quiet)
     run = checkpoint.parent.parent if checkpoint.parent.name == "checkpoints" else None
     run = RunFolder(run) if run is not None and (run / "pipeline.yaml").is_file() else None
     out = Path(out) if out is not None else (run.root if run else checkpoint.parent)
     out.mkdir(parents=True, exist_ok=True)
 
-    chosen = resolve_threshold(model, spec, payload, root, device)
+    chosen = resolve_threshold(model, spec, payload, root, device, has_val=meshes is None)
     result = evaluate(model, spec, root, device, split=split, threshold=chosen["threshold"],
                       keep_predictions=save_predictions)
     report = {"pipeline": spec.name, "checkpoint": str(checkpoint), "run": str(run.root) if run else None,
               "dataset": str(root), "epoch": payload.get("epoch"), "threshold_info": chosen, **result.report,
               "settings": spec.model_dump(mode="json")}  # what `recon compare` sets side by side
-    json_path, html_path, pred_path = output_paths(out, split)
+    if meshes is not None:
+        report["meshes"] = str(meshes)
+    json_path, html_path, pred_path = output_paths(out, split if meshes is None else f"meshes-{Path(meshes).name}")
     write_json(report, json_path)
     write_html_report(report, run.read_metrics() if run else [], result.examples, root, spec.data.views, html_path)
     if save_predictions:
