@@ -204,19 +204,42 @@ def resolve_spec(spec: DataSpec | None, overrides: dict) -> DataSpec:
         raise PipelineError("invalid data settings\n" + "\n".join(lines)) from e
 
 
-def _settings_text(record: dict, keys) -> str:
+SHOWN_DIFFERENCES = 5  # named in a refusal; the others counted
+
+
+def _settings_text(pairs) -> str:
     def value(v):
         return ", ".join(map(str, v)) if isinstance(v, list) else str(v)
 
-    return "; ".join(f"{k} {value(record.get(k))}" for k in keys)
+    return "; ".join(f"{k} {value(v)}" for k, v in pairs)
+
+
+def _differing(held: dict, wanted: dict) -> list[tuple[str, object, object]]:
+    """(key, held, wanted) of each setting that differs; of a mapping (the rig, a mesh dataset's sources)
+    each entry that does, so that one mesh changed among thousands is named alone."""
+    out = []
+    for key, want in wanted.items():
+        have = held.get(key)
+        if key in ("counts", "split") or have == want:
+            continue
+        if isinstance(want, dict) and isinstance(have, (dict, type(None))):
+            have = have or {}
+            out += [(f"{key}.{k}", have.get(k), want.get(k)) for k in sorted(set(have) | set(want))
+                    if have.get(k) != want.get(k)]
+        else:
+            out.append((key, have, want))
+    return out
 
 
 def _differences(held: dict, wanted: dict) -> str:
     """What a dataset's record (manifest or generation marker) holds that the settings asked for do not."""
-    keys = [k for k in wanted if k not in ("counts", "split") and held.get(k) != wanted[k]]
-    if not keys and held.get("split") != wanted.get("split"):
+    pairs = _differing(held, wanted)
+    if not pairs and held.get("split") != wanted.get("split"):
         return "another train/val/test split (data.split)"
-    return f"{_settings_text(held, keys)}, where you asked for {_settings_text(wanted, keys)}"
+    shown = pairs[:SHOWN_DIFFERENCES]
+    more = f" (and {len(pairs) - len(shown)} more)" if len(pairs) > len(shown) else ""
+    return (f"{_settings_text((k, h) for k, h, _ in shown)}, where you asked for "
+            f"{_settings_text((k, w) for k, _, w in shown)}{more}")
 
 
 def _own_record(root: Path) -> dict | None:

@@ -4,13 +4,14 @@
   voxel is occupied when the mesh's winding number about its centre is positive. That is "the
   centre is inside the solid", exactly, and parts that overlap count once.
 - ``shell``, the fallback for an open or broken mesh, whose inside is not defined: the voxels
-  its surface passes through, with the cavities they close filled.
+  within half a voxel of its surface, with the cavities they close filled.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy import ndimage
+from scipy.spatial import cKDTree
 from trimesh.remesh import subdivide_to_size
 
 from .raycast import column_crossings
@@ -41,7 +42,19 @@ def mesh_winding(triangles: np.ndarray, resolution: int) -> np.ndarray:
 
 
 def mesh_shell(vertices: np.ndarray, faces: np.ndarray, resolution: int) -> np.ndarray:
-    """The voxels holding a point of the surface (a vertex, once the triangles are split until no edge
-    is longer than half a voxel), and the cavities they close (6-connected) filled."""
-    dense, _ = subdivide_to_size(vertices, faces, max_edge=0.5 / resolution, max_iter=32)
-    return ndimage.binary_fill_holes(shell(dense, resolution))
+    """The voxels whose centre lies within half a voxel of the surface, and the cavities they close
+    (6-connected) filled: no 6-connected path of centres crosses such a band, so a surface with
+    holes smaller than a voxel is filled as a closed one.
+
+    Distances are to the vertices of the surface split until no edge is longer than a quarter voxel,
+    which are within a quarter voxel / sqrt(3) of every point of it: the band is widened by that much,
+    so that it holds every centre within half a voxel of the surface."""
+    spacing = 0.25 / resolution
+    dense, _ = subdivide_to_size(vertices, faces, max_edge=spacing, max_iter=32)
+    # A centre that near a vertex is in the voxel holding the vertex or one around it.
+    near = np.argwhere(ndimage.binary_dilation(shell(dense, resolution), np.ones((3, 3, 3), bool)))
+    limit = 0.5 / resolution + spacing / np.sqrt(3)
+    distance, _ = cKDTree(dense).query((near + 0.5) / resolution - 0.5, distance_upper_bound=limit * (1 + 1e-9))
+    band = np.zeros((resolution,) * 3, dtype=bool)
+    band[tuple(near[distance <= limit].T)] = True
+    return ndimage.binary_fill_holes(band)
