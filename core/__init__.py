@@ -93,6 +93,7 @@ _LAZY = {
     "MultiViewDataset": "recon.core.data.dataset",
     "collate_views": "recon.core.data.dataset",
     "generate_dataset": "recon.core.data.generator",
+    "generate_mesh_dataset": "recon.core.data.mesh_dataset",
     "MANIFEST": "recon.core.data.layout",
     "read_manifest": "recon.core.data.layout",
     "DATASETS_DIR": "recon.core.data.sources",
@@ -125,7 +126,7 @@ __all__ = [
     "without_camera",
     # images and datasets
     "IMAGENET_MEAN", "IMAGENET_STD", "denormalize", "normalize", "Augmenter", "MultiViewDataset", "collate_views",
-    "generate_dataset", "MANIFEST", "read_manifest", "DATASETS_DIR", "data_hash",
+    "generate_dataset", "generate_mesh_dataset", "MANIFEST", "read_manifest", "DATASETS_DIR", "data_hash",
     # files
     "Binvox", "read_binvox", "write_binvox",
     # a user's images

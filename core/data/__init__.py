@@ -1,5 +1,5 @@
-"""The data wing: the synthetic generator, the on-disk layout, loading, augmentation and checks. Internal:
-plugins and users reach its public names through :mod:`recon.core`.
+"""The data wing: the synthetic generator and the dataset of the user's meshes, the on-disk layout, loading,
+augmentation and checks. Internal: plugins and users reach its public names through :mod:`recon.core`.
 
 Names load on first use, so the generator's worker processes import only what they run.
 """
@@ -9,6 +9,7 @@ from importlib import import_module
 _LAZY = {
     "generate_dataset": "recon.core.data.generator",
     "generate_sample": "recon.core.data.generator",
+    "generate_mesh_dataset": "recon.core.data.mesh_dataset",
     "check_dataset": "recon.core.data.check",
     "Problem": "recon.core.data.check",
     "MultiViewDataset": "recon.core.data.dataset",
