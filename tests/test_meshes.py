@@ -18,10 +18,11 @@ from recon.core.cli import main
 from recon.core.contracts.cameras import r2n2_camera
 from recon.core.contracts.errors import DataError
 from recon.core.contracts.geometry import voxel_centres
-from recon.core.data import check_dataset, layout
+from recon.core.data import check_dataset, layout, raycast
 from recon.core.data.mesh_dataset import generate_mesh_dataset
 from recon.core.data.mesh_voxels import mesh_winding
 from recon.core.data.pose import Pose, random_pose
+from recon.core.data.raycast import column_crossings, first_hits
 from recon.core.data.render import random_appearance, render_camera, render_mesh
 from recon.core.data.shapes import random_shape
 from recon.core.run.checkpoint import save_checkpoint
@@ -155,6 +156,19 @@ def test_winding_is_exact_where_a_column_runs_through_vertices_and_edges():
     box = trimesh.creation.box(bounds=[[c[3], c[4], -0.3], [c[10], c[12], 0.3]])
     grid = mesh_winding(box.vertices[box.faces], 16)
     assert grid.sum() == grid[3:10, 4:12].sum() == 7 * 8 * 10
+
+
+def test_the_rays_are_cast_alike_however_many_pairs_are_tested_at_once(monkeypatch):
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.4)
+    triangles = sphere.vertices[sphere.faces]
+    camera = r2n2_camera(10.0, 25.0, 1.4, 48)
+    whole = first_hits(camera, triangles), column_crossings(triangles, 16)
+    monkeypatch.setattr(raycast, "PAIRS_AT_ONCE", 997)  # hundreds of chunks, boxes split across them
+    parts = first_hits(camera, triangles), column_crossings(triangles, 16)
+    for a, b in zip(whole, parts):
+        for x, y in zip(a, b):
+            assert np.array_equal(x, y)
+    assert (whole[0][0] >= 0).sum() > 300
 
 
 def test_an_open_mesh_is_voxelized_as_its_shell_and_counted(posed):

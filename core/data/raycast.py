@@ -33,7 +33,8 @@ def _pairs(lo: np.ndarray, hi: np.ndarray, width: int) -> Iterator[tuple[np.ndar
     while start < len(sizes):
         stop = max(int(np.searchsorted(ends, ends[start] - sizes[start] + PAIRS_AT_ONCE, side="right")), start + 1)
         box = np.repeat(np.arange(start, stop), sizes[start:stop])
-        within = np.arange(len(box)) - np.repeat(ends[start:stop] - sizes[start:stop], sizes[start:stop])
+        firsts = ends[start:stop] - sizes[start:stop] - (ends[start] - sizes[start])  # of each box, in this chunk
+        within = np.arange(len(box)) - np.repeat(firsts, sizes[start:stop])
         row = lo[box, 0] + within // cols[box]
         col = lo[box, 1] + within % cols[box]
         yield box, row * width + col
