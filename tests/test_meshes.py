@@ -136,11 +136,13 @@ def test_the_mesh_renderer_draws_what_the_shape_renderer_draws():
     pose = random_pose(rng, "any", mesh.vertices)
     look = random_appearance(rng)
     camera = r2n2_camera(30.0, 27.0, 1.5, 64)
-    image, mask = render_mesh(pose.to_world(mesh.vertices)[mesh.faces], pose, look, camera, np.random.default_rng(5))
+    triangles = pose.to_world(mesh.vertices)[mesh.faces]
     want_image, want_mask = render_camera(cube, pose, look, camera, np.random.default_rng(5))
-    assert (mask != want_mask).mean() < 0.002 and mask.any()
-    differ = np.abs(image.astype(int) - want_image).max(-1)
-    assert np.mean(differ <= 2) > 0.99
+    for closed in (True, False):  # the faces turned away culled, or not
+        image, mask = render_mesh(triangles, closed, pose, look, camera, np.random.default_rng(5))
+        assert (mask != want_mask).mean() < 0.002 and mask.any()
+        differ = np.abs(image.astype(int) - want_image).max(-1)
+        assert np.mean(differ <= 2) > 0.99
 
 
 def test_winding_is_exact_where_a_column_runs_through_vertices_and_edges():

@@ -98,7 +98,7 @@ def generate_mesh_sample(settings: MeshSettings, folder: Path, job: MeshJob) -> 
     images, masks = {}, {}
     for view in settings.views:
         camera = cameras[view] if cameras is not None else view_camera(view, size)
-        images[view], masks[view] = render_mesh(triangles, pose, look, camera, rng)
+        images[view], masks[view] = render_mesh(triangles, mesh.closed, pose, look, camera, rng)
     voxels, rule = voxelize_mesh(world, mesh.faces, settings.resolution, mesh.closed)
     surface = trimesh.Trimesh(world, mesh.faces, process=False)
     points = trimesh.sample.sample_surface(surface, settings.points, seed=rng)[0].astype(np.float32)

@@ -41,31 +41,62 @@ def _pairs(lo: np.ndarray, hi: np.ndarray, width: int) -> Iterator[tuple[np.ndar
         start = stop
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # np.cross's generality costs it twice this.
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], -1)
+
+
 def _moller_trumbore(origins: np.ndarray, directions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Distance along each ray ``[N, 3]`` to its triangle ``[N, 3, 3]`` (inf: no hit)."""
     a = triangles[:, 0]
     e1, e2 = triangles[:, 1] - a, triangles[:, 2] - a
-    p = np.cross(directions, e2)
+    p = _cross(directions, e2)
     det = (e1 * p).sum(-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / det
         s = origins - a
         u = (s * p).sum(-1) * inv
-        q = np.cross(s, e1)
+        q = _cross(s, e1)
         v = (directions * q).sum(-1) * inv
         t = (e2 * q).sum(-1) * inv
     inside = (det != 0) & (u >= -EDGE_SLACK) & (v >= -EDGE_SLACK) & (u + v <= 1 + EDGE_SLACK)
     return np.where(inside, t, np.inf)
 
 
-def first_hits(camera: Camera, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _near_projection(uv: np.ndarray, pixel: np.ndarray, width: int) -> np.ndarray:
+    """Whether each pixel centre ``[N]`` (row major) lies in its triangle's projection ``uv`` ``[N, 3, 2]``,
+    or within a thousandth of a pixel of it: a cheap test that drops most of a box's pixels before the
+    exact one (a triangle in front of a camera projects to the triangle of its projected corners)."""
+    p = np.stack([pixel % width, pixel // width], -1).astype(np.float64)
+    area = np.zeros(len(p))
+    edges = []
+    for i in range(3):
+        a, b = uv[:, i], uv[:, (i + 1) % 3]
+        d = b - a
+        edges.append((d[:, 0] * (p[:, 1] - a[:, 1]) - d[:, 1] * (p[:, 0] - a[:, 0]), np.hypot(d[:, 0], d[:, 1])))
+        area += a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    side = np.where(area >= 0, 1.0, -1.0)
+    return np.logical_and.reduce([e * side >= -1e-3 * length for e, length in edges])
+
+
+def first_hits(camera: Camera, triangles: np.ndarray,
+               closed: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each pixel's first hit through ``camera`` on ``triangles`` (world ``[F, 3, 3]``): the triangle
     its ray hits first (``[H * W]``, row major; -1: none), and for the pixels that hit, the world
-    point ``[n, 3]`` and the ray's direction ``[n, 3]``."""
+    point ``[n, 3]`` and the ray's direction ``[n, 3]``. ``closed``: the triangles bound a solid and
+    face outwards, so a ray meets a face turned away from the camera only after one turned to it."""
     size = camera.width * camera.height
     origins, directions = camera.rays()
     best = np.full(size, np.inf)
     face = np.full(size, -1)
+    if closed:
+        normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+        towards = camera.forward if camera.orthographic else triangles[:, 0] - camera.centre
+        face_of = np.flatnonzero((normals * towards).sum(-1) <= 0)
+        triangles = triangles[face_of]
+    else:
+        face_of = np.arange(len(triangles))
     uv, depth = camera.project(triangles.reshape(-1, 3))
     uv, depth = uv.reshape(-1, 3, 2), depth.reshape(-1, 3)
     lo = np.ceil(uv.min(1)[:, ::-1] - EDGE_SLACK).astype(np.int64)
@@ -76,7 +107,10 @@ def first_hits(camera: Camera, triangles: np.ndarray) -> tuple[np.ndarray, np.nd
         lo[behind], hi[behind] = 0, (camera.height - 1, camera.width - 1)
     lo = np.maximum(lo, 0)
     hi = np.minimum(hi, (camera.height - 1, camera.width - 1))
+    ahead = np.ones(len(triangles), bool) if camera.orthographic else ~behind
     for tri, pixel in _pairs(lo, hi, camera.width):
+        near = _near_projection(uv[tri], pixel, camera.width) | ~ahead[tri]
+        tri, pixel = tri[near], pixel[near]
         t = _moller_trumbore(origins[pixel], directions[pixel], triangles[tri])
         ok = np.isfinite(t) & ((t > 0) | camera.orthographic)
         tri, pixel, t = tri[ok], pixel[ok], t[ok]
@@ -86,6 +120,7 @@ def first_hits(camera: Camera, triangles: np.ndarray) -> tuple[np.ndarray, np.nd
         best[pixel[nearer]] = t[order][first][nearer]
         face[pixel[nearer]] = tri[order][first][nearer]
     hit = face >= 0
+    face[hit] = face_of[face[hit]]
     return face, origins[hit] + best[hit, None] * directions[hit], directions[hit]
 
 

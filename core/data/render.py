@@ -222,14 +222,15 @@ def render_camera(shape: Shape, pose: Pose, look: Appearance, camera: Camera,
     return _rendered(shape, pose, look, *camera.rays(), camera.width, rng)
 
 
-def render_mesh(triangles: np.ndarray, pose: Pose, look: Appearance, camera: Camera,
+def render_mesh(triangles: np.ndarray, closed: bool, pose: Pose, look: Appearance, camera: Camera,
                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """:func:`render_camera` of a mesh, its ``triangles`` ``[F, 3, 3]`` placed in the world by ``pose``
-    (whose local frame carries the solid texture): one ray per pixel centre, each face lit flat on
-    the side its ray meets (an open mesh's inside is lit as its outside)."""
+    (whose local frame carries the solid texture; ``closed``: they bound a solid, facing outwards): one
+    ray per pixel centre, each face lit flat on the side its ray meets (an open mesh's inside is lit as
+    its outside)."""
     if camera.width != camera.height:
         raise ValueError(f"the renderer draws square images, got a {camera.width}x{camera.height} camera")
-    face, points, directions = first_hits(camera, triangles)
+    face, points, directions = first_hits(camera, triangles, closed)
     hit = face >= 0
     corners = triangles[face[hit]]
     normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
