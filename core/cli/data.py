@@ -164,7 +164,7 @@ def register(subparsers) -> None:
                    help="replace a recon dataset of other settings in --out (only the files recon wrote are deleted)")
     p.add_argument("--meshes", type=Path, metavar="DIR",
                    help="a folder of meshes (.obj, .ply, .stl, .off, .glb, .gltf) in sub-folders named by kind: "
-                        "one sample of each, rendered through the rig (needs --out)")
+                        "one sample of each, rendered through the rig (needs --out; default: the synthetic shapes)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="processes generating at once (default: one per CPU core; 0: in this process)")
     settings = p.add_argument_group("the dataset's settings (without --pipeline)")

@@ -32,7 +32,8 @@ def register(sub) -> None:
                    "--meshes: where their dataset is written; default: a folder of datasets/)")
     p.add_argument("--meshes", type=Path, metavar="DIR",
                    help="evaluate on a folder of meshes (in sub-folders named by kind), rendered through the "
-                        "pipeline's rig and views: report-meshes-<DIR's name>.json/html (docs/meshes.md)")
+                        "pipeline's rig and views: report-meshes-<DIR's name>.json/html (docs/meshes.md); default: "
+                        "the dataset's split")
     p.add_argument("--split", choices=["train", "val", "test"], help="default: the pipeline's eval.split (test)")
     p.add_argument("--out", type=Path, help="folder for the report; default: the run folder")
     p.add_argument("--save-predictions", action="store_true", help="also write predictions.npz")
