@@ -9,7 +9,7 @@ from pydantic import ValidationError
 from rich.markup import escape
 from rich.table import Table
 
-from ..config.data import SHAPE_KINDS, DataSpec, RigSpec
+from ..config.data import KIND_MIXES, KNOWN_KINDS, DataSpec, RigSpec
 from ..contracts.errors import DataError, PipelineError
 from ..contracts.geometry import VIEW_NAMES
 from .common import add_set_arg, console
@@ -179,7 +179,8 @@ def register(subparsers) -> None:
     settings.add_argument("--views", nargs="+", metavar="VIEW",
                           help=f"the views rendered, a subset of: {', '.join(VIEW_NAMES)} (default: all)")
     settings.add_argument("--kinds", nargs="+", metavar="KIND",
-                          help=f"shape kinds, a subset of: {', '.join(SHAPE_KINDS)} (default: all)")
+                          help=f"shape kinds, any of: {', '.join(KNOWN_KINDS)}; or {', '.join(KIND_MIXES)} (all the "
+                               "procedural families, docs/shapes.md) (default: the eight of the paper's set)")
     settings.add_argument("--pose", choices=("none", "yaw", "any"),
                           help=f"none: upright; yaw: turned about z; any: any rotation (default: {defaults.pose})")
     settings.add_argument("--points", type=int, metavar="N",

@@ -12,6 +12,12 @@ from ..contracts.geometry import VIEW_NAMES, ViewError, check_views
 from ..contracts.nodes import StageSpec, Strict
 
 SHAPE_KINDS: tuple[str, ...] = ("cube", "sphere", "cylinder", "cone", "torus", "pyramid", "prism", "ellipsoid")
+# The procedural families beyond the eight (recon.core.data.procedural, docs/shapes.md); ``kinds: procedural``
+# (or the word among other names) stands for all of them. The eight stay the default.
+PROCEDURAL_KINDS: tuple[str, ...] = ("drilled_box", "cup", "bracket", "superquadric", "vase", "extrusion", "plate",
+                                     "rods", "assembly")
+KNOWN_KINDS: tuple[str, ...] = SHAPE_KINDS + PROCEDURAL_KINDS
+KIND_MIXES: dict[str, tuple[str, ...]] = {"procedural": PROCEDURAL_KINDS}
 BACKGROUND_KINDS: tuple[str, ...] = ("flat", "gradient", "noise", "stripes", "checks", "texture")
 
 
@@ -180,7 +186,9 @@ class DataSpec(Strict):
         None, description="each training batch takes the first k of its views (drawn at random: view_draw random, "
         "or a source that draws them, as r2n2_shapenet), k uniform in [low, high], so the model serves any k from "
         "low to len(views); none: always len(views)")
-    kinds: list[str] = Field(default_factory=lambda: list(SHAPE_KINDS))
+    kinds: list[str] = Field(default_factory=lambda: list(SHAPE_KINDS), description="the shape kinds, dealt to the "
+                             "samples in turn (sample i is of kind i mod len(kinds)): names of the eight and of the "
+                             "procedural families; 'procedural' stands for all the families")
     pose: Literal["none", "yaw", "any"] = "any"
     points: StrictInt = Field(2048, ge=1)
     voxelizer: Literal["exact", "paper"] = "exact"
@@ -210,12 +218,17 @@ class DataSpec(Strict):
                                  f"got {list(self.train_views)}")
         return self
 
-    @field_validator("kinds")
+    @field_validator("kinds", mode="before")
     @classmethod
-    def _kinds(cls, v: list[str]) -> list[str]:
-        bad = [k for k in v if k not in SHAPE_KINDS]
+    def _kinds(cls, v):
+        if isinstance(v, str):  # kinds: procedural
+            v = [v]
+        if not isinstance(v, (list, tuple)):
+            return v  # the list type says what is wrong
+        bad = [k for k in v if not isinstance(k, str) or (k not in KNOWN_KINDS and k not in KIND_MIXES)]
         if bad:
-            raise ValueError(f"unknown shape kind {bad[0]!r}; known: {', '.join(SHAPE_KINDS)}")
+            raise ValueError(f"unknown shape kind {bad[0]!r}; known: {', '.join(KNOWN_KINDS)} "
+                             f"(or {', '.join(KIND_MIXES)}: all the procedural families)")
         if not v:
             raise ValueError("at least one shape kind is needed")
-        return v
+        return [name for k in v for name in KIND_MIXES.get(k, (k,))]

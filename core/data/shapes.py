@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config.data import SHAPE_KINDS
+from ..config.data import KNOWN_KINDS
 
 
 @dataclass
@@ -169,7 +169,8 @@ def _fit(*dims: float) -> list[float]:
 
 def random_shape(kind: str, rng: np.random.Generator) -> Shape:
     """A shape of ``kind`` with random proportions in ranges that keep it recognisable and thick
-    enough (no part thinner than about a fifth of its size) to survive voxelisation at 32^3."""
+    enough (no part thinner than about a fifth of its size) to survive voxelisation at 32^3.
+    The procedural families' kinds are drawn by :mod:`.procedural`."""
     if kind == "cube":
         normals = np.concatenate([np.eye(3), -np.eye(3)])
         return Polytope("cube", {"side": 1.0}, np.full(3, 0.5), normals=normals, offsets=np.full(6, 0.5))
@@ -197,4 +198,8 @@ def random_shape(kind: str, rng: np.random.Generator) -> Shape:
         return _pyramid(*_fit(1.0, rng.uniform(0.8, 1.0), rng.uniform(0.6, 1.4)))
     if kind == "prism":
         return _prism(*_fit(1.0, rng.uniform(1.0, 2.0), rng.uniform(0.6, 1.2)))
-    raise ValueError(f"unknown shape kind {kind!r}; known: {', '.join(SHAPE_KINDS)}")
+    from .procedural import FAMILIES, random_procedural  # it builds on this module's primitives
+
+    if kind in FAMILIES:
+        return random_procedural(kind, rng)
+    raise ValueError(f"unknown shape kind {kind!r}; known: {', '.join(KNOWN_KINDS)}")
