@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import filecmp
 import json
+import re
 
 import numpy as np
 import pytest
@@ -169,3 +170,14 @@ def test_a_bad_kind_name_is_refused_with_the_known_ones(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
     with pytest.raises(ValueError, match="unknown shape kind 'vase2'"):
         random_shape("vase2", np.random.default_rng(0))
+
+
+def test_docs_list_every_family_and_its_parameters():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "shapes.md").read_text()
+    for name, spec in FAMILIES.items():
+        row = next((line for line in text.splitlines() if line.startswith(f"| `{name}` |")), None)
+        assert row is not None, name
+        for param, (low, high) in spec.ranges.items():
+            assert re.search(rf"`{param}` (\([^)]*\) )?{low:g}\.\.{high:g}\b", row), (name, param)

@@ -1,4 +1,5 @@
-"""The synthetic multi-view dataset: eight shape kinds, five rendered views, solid voxels, points.
+"""The synthetic multi-view dataset: eight shape kinds (or the procedural families, docs/shapes.md), five
+rendered views, solid voxels, points.
 
 Sample ``i`` depends only on ``(seed, i)`` and the settings, so samples are generated in any
 order by any number of processes, a rerun only writes what is missing, and the same settings

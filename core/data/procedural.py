@@ -18,7 +18,7 @@ scales the largest rotated extent (at most ``2 |half_extents|``) to 0.7..0.94 of
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Sequence
+from typing import Callable, Mapping
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
@@ -26,6 +26,7 @@ from scipy.interpolate import PchipInterpolator
 from .shapes import Cone, Cylinder, Ellipsoid, Polytope, Shape, _fit
 
 MIN_THICKNESS = 0.12  # local units: walls, plates, rod diameters
+POLYGON_CHUNK = 32768  # points per step of a polygon's distance: [chunk, edges] arrays
 
 
 # ---------------------------------------------------------------------------------------------- parts
@@ -91,17 +92,21 @@ class Polygon:
 
     def sdf(self, q):
         v = self.vertices
-        d = ((q - v[0]) ** 2).sum(-1)
-        sign = np.ones(q.shape[:-1])
-        for i in range(len(v)):
-            vi, vj = v[i], v[i - 1]
-            e, w = vj - vi, q - vi
-            b = w - e * np.clip((w @ e) / (e @ e), 0.0, 1.0)[..., None]
-            d = np.minimum(d, (b * b).sum(-1))
-            c1, c2 = q[..., 1] >= vi[1], q[..., 1] < vj[1]
-            c3 = e[0] * w[..., 1] > e[1] * w[..., 0]
-            sign = np.where((c1 & c2 & c3) | (~c1 & ~c2 & ~c3), -sign, sign)
-        return sign * np.sqrt(d)
+        e = np.roll(v, 1, axis=0) - v  # edge i runs from vertex i to vertex i - 1
+        ee = (e * e).sum(-1)
+        flat = q.reshape(-1, 2)
+        out = np.empty(len(flat))
+        for start in range(0, len(flat), POLYGON_CHUNK):  # all edges at once, a chunk of points at a time
+            p = flat[start:start + POLYGON_CHUNK]
+            w = p[:, None, :] - v  # [n, edges, 2]
+            t = np.clip((w * e).sum(-1) / ee, 0.0, 1.0)
+            b = w - e * t[..., None]
+            c1 = p[:, None, 1] >= v[:, 1]
+            c2 = p[:, None, 1] < np.roll(v, 1, axis=0)[:, 1]
+            c3 = e[:, 0] * w[..., 1] > e[:, 1] * w[..., 0]
+            inside = ((c1 & c2 & c3) | (~c1 & ~c2 & ~c3)).sum(-1) % 2 == 1  # the crossings' parity
+            out[start:start + POLYGON_CHUNK] = np.where(inside, -1.0, 1.0) * np.sqrt((b * b).sum(-1).min(-1))
+        return out.reshape(q.shape[:-1])
 
 
 @dataclass(frozen=True)
@@ -324,7 +329,7 @@ def _superquadric(draw: Draws) -> Procedural:
                       thinnest=2 * float(axes.min()))
 
 
-VASE_SAMPLES = 6  # profile points per span between control radii
+VASE_SAMPLES = 3  # profile points per span between control radii
 
 
 @family("vase", "a solid of revolution of a random smooth profile, solid or hollowed from its mouth",
@@ -461,7 +466,3 @@ def _assembly(draw: Draws) -> Procedural:
               "gaps": _floats(gaps), "shifts": _floats(shifts)}
     return Procedural("assembly", params, (high - low) * scale / 2, body=body, thinnest=thinnest * scale)
 
-
-def family_table(names: Sequence[str] | None = None) -> list[tuple[str, str, dict]]:
-    """(name, summary, ranges) of each family: what docs/shapes.md lists."""
-    return [(f.name, f.summary, dict(f.ranges)) for n, f in FAMILIES.items() if names is None or n in names]
