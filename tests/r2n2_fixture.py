@@ -60,7 +60,7 @@ def render_rgba(shape, pose, look, K: np.ndarray, R: np.ndarray, t: np.ndarray) 
     origins = np.broadcast_to(-R.T @ t, directions.shape)
     hit, local = trace(shape, pose, origins, directions)
     rgba = np.zeros((SIZE * SIZE, 4), np.uint8)
-    rgba[hit, :3] = np.clip(np.rint(shade(shape, pose, local, look) * 255), 0, 255)
+    rgba[hit, :3] = np.clip(np.rint(shade(shape, pose, local, look, directions[hit]) * 255), 0, 255)
     rgba[hit, 3] = 255
     return rgba.reshape(SIZE, SIZE, 4)
 

@@ -27,7 +27,7 @@ from recon.core.data import check_dataset, generate_dataset, layout
 from recon.core.data.generator import Settings, generate_sample
 from recon.core.data.points import surface_mesh
 from recon.core.data.pose import Pose, random_pose
-from recon.core.data.render import random_appearance, render_view
+from recon.core.data.render import background, random_appearance, render_view
 from recon.core.data.shapes import random_shape
 from recon.core.data.voxelize import voxelize_exact
 
@@ -57,7 +57,7 @@ def test_an_off_centre_cone_lands_on_the_right_side_of_every_view():
               "right": ("left", "top"), "top": ("right", "bottom")}
     voxels = voxelize_exact(shape, pose, 32)
     for view, (col_half, row_half) in expect.items():
-        _, mask = render_view(shape, pose, look, view, size, np.random.default_rng(2))
+        _, mask = render_view(shape, pose, look, view, background(look.background, size, np.random.default_rng(2)))
         rows, cols = np.nonzero(mask)
         assert (cols.mean() > size / 2) == (col_half == "right"), view
         assert (rows.mean() < size / 2) == (row_half == "top"), view

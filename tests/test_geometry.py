@@ -183,7 +183,7 @@ def test_a_turned_sample_is_what_the_renderer_draws_of_the_turned_scene():
     """For the turns that are rotations, render the scene turned (pose and light), and compare
     with the views turned by the symmetry: the same pixels, the same colours."""
     from recon.core.data.pose import Pose
-    from recon.core.data.render import random_appearance, render_view
+    from recon.core.data.render import background, random_appearance, render_view
     from recon.core.data.shapes import random_shape
 
     rng = np.random.default_rng(3)
@@ -194,7 +194,8 @@ def test_a_turned_sample_is_what_the_renderer_draws_of_the_turned_scene():
     pose = Pose(np.r_[np.cos(angle / 2), np.sin(angle / 2) * axis], 0.8, np.array([0.05, -0.1, 0.02]))
 
     def render(pose, look):
-        views = [render_view(shape, pose, look, v, 24, np.random.default_rng(0)) for v in VIEW_NAMES]
+        ground = background(look.background, 24, np.random.default_rng(0))
+        views = [render_view(shape, pose, look, v, ground) for v in VIEW_NAMES]
         return np.stack([v[0] for v in views]).transpose(0, 3, 1, 2), np.stack([v[1] for v in views])
 
     images, masks = render(pose, look)

@@ -23,7 +23,7 @@ from recon.core.data.mesh_dataset import generate_mesh_dataset
 from recon.core.data.mesh_voxels import mesh_winding
 from recon.core.data.pose import Pose, random_pose
 from recon.core.data.raycast import column_crossings, first_hits
-from recon.core.data.render import random_appearance, render_camera, render_mesh
+from recon.core.data.render import background, random_appearance, render_camera, render_mesh
 from recon.core.data.shapes import random_shape
 from recon.core.run.checkpoint import save_checkpoint
 
@@ -137,9 +137,10 @@ def test_the_mesh_renderer_draws_what_the_shape_renderer_draws():
     look = random_appearance(rng)
     camera = r2n2_camera(30.0, 27.0, 1.5, 64)
     triangles = pose.to_world(mesh.vertices)[mesh.faces]
-    want_image, want_mask = render_camera(cube, pose, look, camera, np.random.default_rng(5))
+    ground = background(look.background, 64, np.random.default_rng(5))
+    want_image, want_mask = render_camera(cube, pose, look, camera, ground)
     for closed in (True, False):  # the faces turned away culled, or not
-        image, mask = render_mesh(triangles, closed, pose, look, camera, np.random.default_rng(5))
+        image, mask = render_mesh(triangles, closed, pose, look, camera, ground)
         assert (mask != want_mask).mean() < 0.002 and mask.any()
         differ = np.abs(image.astype(int) - want_image).max(-1)
         assert np.mean(differ <= 2) > 0.99

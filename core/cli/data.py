@@ -9,7 +9,7 @@ from pydantic import ValidationError
 from rich.markup import escape
 from rich.table import Table
 
-from ..config.data import KIND_MIXES, KNOWN_KINDS, DataSpec, RigSpec
+from ..config.data import APPEARANCES, KIND_MIXES, KNOWN_KINDS, DataSpec, RigSpec
 from ..contracts.errors import DataError, PipelineError
 from ..contracts.geometry import VIEW_NAMES
 from .common import add_set_arg, console
@@ -18,7 +18,7 @@ from .common import add_set_arg, console
 SETTING_FLAGS = (
     ("--samples", "samples"), ("--seed", "seed"), ("--resolution", "resolution"), ("--image-size", "image_size"),
     ("--views", "views"), ("--kinds", "kinds"), ("--pose", "pose"), ("--points", "points"),
-    ("--voxelizer", "voxelizer"), ("--split", "split"), ("--rig", "rig"),
+    ("--voxelizer", "voxelizer"), ("--split", "split"), ("--rig", "rig"), ("--appearance", "appearance"),
 )
 # What a dataset of meshes takes from elsewhere: one sample per file, voxelized by its own rule.
 NOT_FOR_MESHES = ("samples", "kinds", "voxelizer")
@@ -180,7 +180,11 @@ def register(subparsers) -> None:
                           help=f"the views rendered, a subset of: {', '.join(VIEW_NAMES)} (default: all)")
     settings.add_argument("--kinds", nargs="+", metavar="KIND",
                           help=f"shape kinds, any of: {', '.join(KNOWN_KINDS)}; or {', '.join(KIND_MIXES)} (all the "
-                               "procedural families, docs/shapes.md) (default: the eight of the paper's set)")
+                               "procedural families; all but the held-out ones, docs/shapes.md) (default: the eight of "
+                               "the paper's set)")
+    settings.add_argument("--appearance", choices=APPEARANCES + ("mix",),
+                          help="how the views are drawn (docs/shapes.md, appearances); mix: one of shaded, flat, "
+                               f"textured, studio per sample (default: {defaults.appearance})")
     settings.add_argument("--pose", choices=("none", "yaw", "any"),
                           help=f"none: upright; yaw: turned about z; any: any rotation (default: {defaults.pose})")
     settings.add_argument("--points", type=int, metavar="N",

@@ -17,8 +17,24 @@ SHAPE_KINDS: tuple[str, ...] = ("cube", "sphere", "cylinder", "cone", "torus", "
 PROCEDURAL_KINDS: tuple[str, ...] = ("drilled_box", "cup", "bracket", "superquadric", "vase", "extrusion", "plate",
                                      "rods", "assembly")
 KNOWN_KINDS: tuple[str, ...] = SHAPE_KINDS + PROCEDURAL_KINDS
-KIND_MIXES: dict[str, tuple[str, ...]] = {"procedural": PROCEDURAL_KINDS}
+# The families the held-out set ``heldout-families`` draws (docs/generalisation.md): never to be trained on, so
+# ``procedural-train`` mixes the others. Each has a relative among those trained on (a drilled box's holes, a plate's;
+# a cup's cavity, a hollow vase's; rods' thin parts, a plate's and a bracket's), so the set asks whether what was
+# learnt of a property carries over to a shape never seen.
+HELDOUT_FAMILIES: tuple[str, ...] = ("drilled_box", "cup", "rods")
+KIND_MIXES: dict[str, tuple[str, ...]] = {
+    "procedural": PROCEDURAL_KINDS,
+    "procedural-train": tuple(k for k in PROCEDURAL_KINDS if k not in HELDOUT_FAMILIES),
+}
 BACKGROUND_KINDS: tuple[str, ...] = ("flat", "gradient", "noise", "stripes", "checks", "texture")
+# Backgrounds the generator's own look never draws (the ``foreign`` appearance's).
+OTHER_BACKGROUND_KINDS: tuple[str, ...] = ("horizon", "blobs", "radial")
+# How the generator draws a sample's views (docs/shapes.md, appearances): ``shaded`` is its own look, byte for byte
+# what it drew before appearances existed; ``mix`` draws one of MIXED_APPEARANCES per sample. ``foreign`` is the
+# look of the held-out set ``second-appearance``, and ``mix`` leaves it out, so no mix has seen it.
+APPEARANCES: tuple[str, ...] = ("shaded", "flat", "textured", "studio", "foreign")
+MIXED_APPEARANCES: tuple[str, ...] = ("shaded", "flat", "textured", "studio")
+DEFAULT_APPEARANCE = "shaded"
 
 
 def _ordered(pair: tuple[float, float]) -> tuple[float, float]:
@@ -188,7 +204,12 @@ class DataSpec(Strict):
         "low to len(views); none: always len(views)")
     kinds: list[str] = Field(default_factory=lambda: list(SHAPE_KINDS), description="the shape kinds, dealt to the "
                              "samples in turn (sample i is of kind i mod len(kinds)): names of the eight and of the "
-                             "procedural families; 'procedural' stands for all the families")
+                             "procedural families; 'procedural' stands for all the families, 'procedural-train' for "
+                             "all but the held-out ones (docs/generalisation.md)")
+    appearance: Literal[APPEARANCES + ("mix",)] = Field(  # type: ignore[valid-type]
+        DEFAULT_APPEARANCE, description="how the synthetic views are drawn (docs/shapes.md): shaded, the "
+        "generator's own look; flat colours; textured; studio (several lights, highlights); foreign (the held-out "
+        "look: flat colours, several lights, other backgrounds); mix: one of shaded, flat, textured, studio per sample")
     pose: Literal["none", "yaw", "any"] = "any"
     points: StrictInt = Field(2048, ge=1)
     voxelizer: Literal["exact", "paper"] = "exact"
@@ -228,7 +249,8 @@ class DataSpec(Strict):
         bad = [k for k in v if not isinstance(k, str) or (k not in KNOWN_KINDS and k not in KIND_MIXES)]
         if bad:
             raise ValueError(f"unknown shape kind {bad[0]!r}; known: {', '.join(KNOWN_KINDS)} "
-                             f"(or {', '.join(KIND_MIXES)}: all the procedural families)")
+                             f"(or a mix: procedural, all the procedural families; procedural-train, all but the "
+                             f"held-out {', '.join(HELDOUT_FAMILIES)})")
         if not v:
             raise ValueError("at least one shape kind is needed")
         return [name for k in v for name in KIND_MIXES.get(k, (k,))]

@@ -26,12 +26,12 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
 from rich.text import Text
 
-from ..config.data import DataSpec, RigSpec
+from ..config.data import DEFAULT_APPEARANCE, DataSpec, RigSpec
 from ..contracts.errors import DataError, PipelineError
 from . import layout
 from .points import sample_surface, surface_mesh
 from .pose import random_pose, rest_on_layer
-from .render import random_appearance, render_camera, render_view
+from .render import render_camera, render_view, sample_look
 from .rigs import rig_cameras
 from .shapes import random_shape
 from .split import stratified_split
@@ -58,21 +58,26 @@ class Settings:
     points: int
     voxelizer: str
     rig: RigSpec = field(default_factory=RigSpec)
+    appearance: str = DEFAULT_APPEARANCE
 
     @classmethod
     def of(cls, spec: DataSpec) -> "Settings":
         # A rig renders its own views (all of them); the five views are rendered as data.views names them.
         views = spec.rig.view_names() or tuple(spec.views)
         return cls(spec.seed, spec.resolution, spec.image_size, views, tuple(spec.kinds),
-                   spec.pose, spec.points, spec.voxelizer, spec.rig)
+                   spec.pose, spec.points, spec.voxelizer, spec.rig, spec.appearance)
 
     def to_json(self) -> dict:
         out = {"generator": GENERATOR, "version": GENERATOR_VERSION, "seed": self.seed,
                "resolution": self.resolution, "image_size": self.image_size, "views": list(self.views),
                "kinds": list(self.kinds), "pose": self.pose, "points": self.points,
                "voxelizer": self.voxelizer}
-        # The five views' samples stay byte-identical to those made before rigs existed.
-        return out if self.rig.type == "orthographic5" else {**out, "rig": self.rig.model_dump(mode="json")}
+        # The five views' shaded samples stay byte-identical to those made before rigs and appearances existed.
+        if self.rig.type != "orthographic5":
+            out["rig"] = self.rig.model_dump(mode="json")
+        if self.appearance != DEFAULT_APPEARANCE:
+            out["appearance"] = self.appearance
+        return out
 
     def kind_of(self, index: int) -> str:
         return self.kinds[index % len(self.kinds)]
@@ -95,14 +100,15 @@ def generate_sample(settings: Settings, index: int) -> layout.Sample:
     pose = random_pose(rng, settings.pose, mesh[0])
     if settings.pose != "any":
         pose = rest_on_layer(pose, mesh[0], settings.resolution)
-    look = random_appearance(rng)
+    look, grounds = sample_look(rng, settings.appearance, settings.seed, index, len(settings.views),
+                                settings.image_size)
     images, masks = {}, {}
     cameras = rig_cameras(settings.rig, settings.views, settings.image_size, settings.seed, index)
-    for view in settings.views:
+    for view, ground in zip(settings.views, grounds):
         if cameras is None:
-            images[view], masks[view] = render_view(shape, pose, look, view, settings.image_size, rng)
+            images[view], masks[view] = render_view(shape, pose, look, view, ground)
         else:
-            images[view], masks[view] = render_camera(shape, pose, look, cameras[view], rng)
+            images[view], masks[view] = render_camera(shape, pose, look, cameras[view], ground)
     voxels = voxelize(settings.voxelizer, shape, pose, settings.resolution, mesh, rng)
     points = pose.to_world(sample_surface(shape, mesh, settings.points, rng)).astype(np.float32)
     meta = {

@@ -23,7 +23,7 @@ import trimesh
 from rich.console import Console
 from rich.markup import escape
 
-from ..config.data import DataSpec, RigSpec
+from ..config.data import DEFAULT_APPEARANCE, DataSpec, RigSpec
 from ..contracts.cameras import view_camera
 from ..contracts.errors import DataError
 from . import layout
@@ -31,7 +31,7 @@ from .generator import MESH_GENERATOR, process_pool, resolve_spec, run_jobs, wor
 from .mesh_files import MeshFile, Surveyed, find_mesh_files, load_mesh, survey
 from .mesh_voxels import voxelize_mesh
 from .pose import random_pose, rest_on_layer
-from .render import random_appearance, render_mesh
+from .render import render_mesh, sample_look
 from .rigs import rig_cameras
 from .split import stratified_split
 
@@ -51,17 +51,21 @@ class MeshSettings:
     pose: str
     points: int
     rig: RigSpec
+    appearance: str = DEFAULT_APPEARANCE
 
     @classmethod
     def of(cls, spec: DataSpec) -> "MeshSettings":
         views = spec.rig.view_names() or tuple(spec.views)
-        return cls(spec.seed, spec.resolution, spec.image_size, views, spec.pose, spec.points, spec.rig)
+        return cls(spec.seed, spec.resolution, spec.image_size, views, spec.pose, spec.points, spec.rig,
+                   spec.appearance)
 
     def to_json(self) -> dict:
-        return {"generator": MESH_GENERATOR, "version": MESH_VERSION, "seed": self.seed,
+        out = {"generator": MESH_GENERATOR, "version": MESH_VERSION, "seed": self.seed,
                 "resolution": self.resolution, "image_size": self.image_size, "views": list(self.views),
                 "pose": self.pose, "points": self.points, "voxelizer": VOXEL_RULE,
                 "rig": self.rig.model_dump(mode="json")}
+        # The shaded samples stay byte-identical to those made before appearances existed.
+        return out if self.appearance == DEFAULT_APPEARANCE else {**out, "appearance": self.appearance}
 
 
 @dataclass(frozen=True)
@@ -90,15 +94,15 @@ def generate_mesh_sample(settings: MeshSettings, folder: Path, job: MeshJob) -> 
     pose = random_pose(rng, settings.pose, local)
     if settings.pose != "any":
         pose = rest_on_layer(pose, local, settings.resolution)
-    look = random_appearance(rng)
     size = settings.image_size
+    look, grounds = sample_look(rng, settings.appearance, settings.seed, job.index, len(settings.views), size)
     cameras = rig_cameras(settings.rig, settings.views, size, settings.seed, job.index)
     world = pose.to_world(local)
     triangles = world[mesh.faces]
     images, masks = {}, {}
-    for view in settings.views:
+    for view, ground in zip(settings.views, grounds):
         camera = cameras[view] if cameras is not None else view_camera(view, size)
-        images[view], masks[view] = render_mesh(triangles, mesh.closed, pose, look, camera, rng)
+        images[view], masks[view] = render_mesh(triangles, mesh.closed, pose, look, camera, ground)
     voxels, rule = voxelize_mesh(world, mesh.faces, settings.resolution, mesh.closed)
     surface = trimesh.Trimesh(world, mesh.faces, process=False)
     points = trimesh.sample.sample_surface(surface, settings.points, seed=rng)[0].astype(np.float32)

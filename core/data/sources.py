@@ -10,7 +10,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from ..config.data import DataSpec
+from ..config.data import DEFAULT_APPEARANCE, DataSpec
 from ..contracts.stages import DatasetSource
 from ..registry import build_stage
 
@@ -25,10 +25,13 @@ _NOT_CONTENT = {"root", "num_workers", "augment", "source", "view_draw", "train_
 def data_hash(data: DataSpec) -> str:
     """The name of the folder that holds the samples ``data`` describes: a hash of what they hold.
 
-    The default rig (the five views) is left out, so datasets made before rigs existed keep their folder."""
+    The default rig (the five views) and appearance (shaded) are left out, so datasets made before rigs and
+    appearances existed keep their folder."""
     content = {k: v for k, v in data.model_dump(mode="json").items() if k not in _NOT_CONTENT}
     if data.rig.type == "orthographic5":
         del content["rig"]
+    if data.appearance == DEFAULT_APPEARANCE:
+        del content["appearance"]
     return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:12]
 
 
