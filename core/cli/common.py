@@ -55,6 +55,11 @@ def print_evaluation(written, quiet: bool) -> None:
     )
     if "precision_check" in r:
         print_precision_check(r["precision_check"])
+    if "hull" in r:
+        hull = r["hull"]
+        kinds = ", ".join(f"{k} {v['model']:.3f}/{v['hull']:.3f}" for k, v in hull["per_kind"].items())
+        err_console.print(f"visual hull of the true masks: IoU {hull['iou']:.4f} (the model's lead "
+                          f"{hull['lead']:+.4f}); per kind, model/hull: {kinds}", markup=False)
     for warning in r.get("warnings", []):
         err_console.print(f"[bold yellow]warning:[/bold yellow] {escape(warning)}")
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..config.data import HELDOUT_SETS
 from ..contracts.errors import PipelineError
 from ..evaluation.evaluate import evaluate_checkpoint
 from ..run.device import INFERENCE_PRECISIONS
@@ -21,7 +22,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     written = evaluate_checkpoint(checkpoint, data=args.data, split=args.split, out=args.out,
                                   save_predictions=args.save_predictions, quiet=args.quiet, symmetries=args.symmetries,
                                   precision=args.precision, against_precision=args.against_precision,
-                                  meshes=args.meshes)
+                                  meshes=args.meshes, against_hull=args.against_hull)
     print_evaluation(written, args.quiet)
     return 0
 
@@ -36,7 +37,13 @@ def register(sub) -> None:
                    help="evaluate on a folder of meshes (in sub-folders named by kind), rendered through the "
                         "pipeline's rig and views: report-meshes-<DIR's name>.json/html (docs/meshes.md); default: "
                         "the dataset's split")
-    p.add_argument("--split", choices=["train", "val", "test"], help="default: the pipeline's eval.split (test)")
+    p.add_argument("--split", metavar="NAME",
+                   help=f"train, val or test (default: the pipeline's eval.split, test); or a fixed held-out set, "
+                        f"{' or '.join(HELDOUT_SETS)}, generated with the pipeline's data settings and evaluated "
+                        "whole: report-<NAME>.json/html (docs/generalisation.md)")
+    p.add_argument("--against-hull", action="store_true",
+                   help="also evaluate the visual hull of the true masks on the same samples, and set its IoU beside "
+                        "the model's per kind in the report (hull)")
     p.add_argument("--out", type=Path, help="folder for the report; default: the run folder")
     p.add_argument("--save-predictions", action="store_true", help="also write predictions.npz")
     p.add_argument("--symmetries", action=argparse.BooleanOptionalAction, default=None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal, Optional
 
@@ -254,3 +255,24 @@ class DataSpec(Strict):
         if not v:
             raise ValueError("at least one shape kind is needed")
         return [name for k in v for name in KIND_MIXES.get(k, (k,))]
+
+
+@dataclass(frozen=True)
+class HeldoutSet:
+    """A fixed test set of shapes or looks no training draws (``recon evaluate --split NAME``, docs/generalisation.md):
+    generated with a checkpoint's own data settings but these kinds, appearance, seed and sample count."""
+
+    summary: str
+    kinds: tuple[str, ...]
+    appearance: str
+    seed: int
+    samples: int
+
+
+# Fixed once chosen, so later designs are compared on the same sets: change none of these numbers.
+HELDOUT_SETS: dict[str, HeldoutSet] = {
+    "heldout-families": HeldoutSet("the held-out procedural families, drawn shaded", HELDOUT_FAMILIES,
+                                   DEFAULT_APPEARANCE, seed=3201, samples=300),
+    "second-appearance": HeldoutSet("the eight kinds drawn with the held-out look (foreign)", SHAPE_KINDS,
+                                    "foreign", seed=3202, samples=400),
+}

@@ -10,13 +10,14 @@ never on the split being reported unless that split is ``val`` itself.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
 import numpy as np
 import torch
 
+from ..config.data import HELDOUT_SETS
 from ..config.schema import PipelineSpec
 from ..contracts.errors import PipelineError
 from ..contracts.geometry import ViewError, view_symmetries
@@ -250,18 +251,56 @@ def output_paths(out: Path, split: str) -> tuple[Path, Path, Path]:
     return out / f"{stem}.json", out / f"{stem}.html", out / f"{pred}.npz"
 
 
+DATASET_SPLITS: tuple[str, ...] = ("train", "val", "test")
+HULL_PIPELINE = "visual_hull"  # what --against-hull sets beside the model: the hull of the true masks
+
+
+def check_split(split: str) -> None:
+    """Refuse a split that is neither one of the dataset's nor a held-out set, listing the known ones."""
+    if split not in DATASET_SPLITS and split not in HELDOUT_SETS:
+        known = "; ".join(f"{name} ({held.summary}, {held.samples} samples)" for name, held in HELDOUT_SETS.items())
+        raise PipelineError(f"unknown split {split!r}: the dataset's are {', '.join(DATASET_SPLITS)}; the held-out "
+                            f"sets (docs/generalisation.md) are {known}")
+
+
+def hull_beside(spec: PipelineSpec, root: Path, device: torch.device, split: str,
+                metrics: dict[str, Any]) -> dict[str, Any]:
+    """The visual hull of the true masks (the ``visual_hull`` pipeline, nothing trained) on the split the model
+    was evaluated on, read as ``spec`` reads it: its IoU beside the model's (``metrics``), overall and per kind."""
+    from ..config.loader import load_pipeline
+    from ..model.builder import build_model
+
+    hull = load_pipeline(HULL_PIPELINE)
+    hull = hull.model_copy(update={"data": spec.data, "eval": hull.eval.model_copy(update={
+        "batch_size": spec.eval.batch_size, "precision": spec.eval.precision, "symmetries": False,
+        "report_samples": 0})})
+    threshold = float(hull.eval.threshold)
+    report = evaluate(build_model(hull).to(device), hull, root, device, split=split, threshold=threshold).report
+    theirs = report["metrics"]
+    return {"pipeline": HULL_PIPELINE, "masks": "true", "threshold": threshold,
+            **{key: theirs[key] for key in ("iou", "iou_pooled", "fscore_1pct")},
+            "lead": metrics["iou"] - theirs["iou"],
+            "per_kind": {kind: {"model": mine["iou"], "hull": theirs["per_kind"][kind]["iou"],
+                                "lead": mine["iou"] - theirs["per_kind"][kind]["iou"]}
+                         for kind, mine in metrics["per_kind"].items()}}
+
+
 def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split: Optional[str] = None,
                         out: Optional[Path] = None, save_predictions: bool = False,
                         quiet: bool = False, symmetries: Optional[bool] = None, precision: Optional[str] = None,
-                        against_precision: Optional[str] = None, meshes: Optional[Path] = None) -> Written:
+                        against_precision: Optional[str] = None, meshes: Optional[Path] = None,
+                        against_hull: bool = False) -> Written:
     """Evaluate a checkpoint and write its report (and predictions) into ``out``: by default the
     run folder the checkpoint belongs to, else the checkpoint's folder. ``symmetries`` and
     ``precision`` override the stored pipeline's ``eval.symmetries`` and ``eval.precision``;
     ``against_precision`` also sets the split in that precision beside it (``precision_check``).
     ``meshes``: a folder of meshes, rendered as the pipeline's data (into ``data``, by default a
-    folder of datasets/) and evaluated whole, its report ``report-meshes-<folder name>.json``."""
+    folder of datasets/) and evaluated whole, its report ``report-meshes-<folder name>.json``.
+    ``split`` may name a held-out set (``HELDOUT_SETS``): generated likewise and evaluated whole, its report
+    ``report-<name>.json``. ``against_hull``: the visual hull of the true masks on the same samples, set beside
+    the model per kind (``hull``)."""
     from ..run.checkpoint import load_model, read_checkpoint
-    from ..run.datasets import dataset_root, ensure_dataset, mesh_test_set
+    from ..run.datasets import dataset_root, ensure_dataset, heldout_test_set, mesh_test_set
     from ..run.device import fast_layout, pick_device
     from ..run.run_folder import RunFolder
     from .precision import compare_precisions
@@ -273,11 +312,16 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
     given = {k: v for k, v in {"symmetries": symmetries, "precision": precision}.items() if v is not None}
     spec = spec.model_copy(update={"eval": spec.eval.model_copy(update=given)})
     split = split or spec.eval.split
+    check_split(split)
     # A model trained on a GPU is still evaluated on a machine without one.
     device = pick_device(spec.train.device if torch.cuda.is_available() else "cpu")
     fast_layout(model.to(device), device)
+    named = f"meshes-{Path(meshes).name}" if meshes is not None else split  # what the report is named by
     if meshes is not None:
         spec, root = mesh_test_set(spec, meshes, data, progress=not quiet)
+        split = "test"
+    elif split in HELDOUT_SETS:
+        spec, root = heldout_test_set(spec, split, data, progress=not quiet)
         split = "test"
     else:
         root = Path(data) if data is not None else Path(payload.get("data_root") or dataset_root(spec))
@@ -287,7 +331,7 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
     out = Path(out) if out is not None else (run.root if run else checkpoint.parent)
     out.mkdir(parents=True, exist_ok=True)
 
-    chosen = resolve_threshold(model, spec, payload, root, device, has_val=meshes is None)
+    chosen = resolve_threshold(model, spec, payload, root, device, has_val=named in DATASET_SPLITS)
     # First, so an --against-precision that cannot be compared is refused before the long part.
     check = None if against_precision is None else compare_precisions(model, spec, root, device, split,
                                                                        chosen["threshold"], against_precision)
@@ -300,7 +344,11 @@ def evaluate_checkpoint(checkpoint: Path, *, data: Optional[Path] = None, split:
         report["precision_check"] = check
     if meshes is not None:
         report["meshes"] = str(meshes)
-    json_path, html_path, pred_path = output_paths(out, split if meshes is None else f"meshes-{Path(meshes).name}")
+    if named in HELDOUT_SETS:
+        report["split"], report["heldout"] = named, asdict(HELDOUT_SETS[named])
+    if against_hull:
+        report["hull"] = hull_beside(spec, root, device, split, report["metrics"])
+    json_path, html_path, pred_path = output_paths(out, named)
     write_json(report, json_path)
     write_html_report(report, run.read_metrics() if run else [], result.examples, root, spec.data.views, html_path)
     if save_predictions:

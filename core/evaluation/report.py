@@ -146,6 +146,9 @@ def write_html_report(
         f"<p>{report['samples']} samples of {html.escape(str(data_root))}; threshold {t['threshold']:.3g} "
         f"({'chosen on the validation split' if t['source'] == 'val' else 'declared in the pipeline'}); "
         f"checkpoint {html.escape(str(report.get('checkpoint', '')))}</p>",
+        *([f"<p>held-out set {html.escape(report['split'])}: {html.escape(report['heldout']['summary'])} (kinds "
+           f"{html.escape(', '.join(report['heldout']['kinds']))}; appearance {report['heldout']['appearance']}; "
+           f"seed {report['heldout']['seed']}; docs/generalisation.md)</p>"] if "heldout" in report else []),
         *(f'<p class="warning"><b>warning:</b> {html.escape(w)}</p>' for w in report.get("warnings", [])),
         "<h2>metrics</h2>",
         _metrics_table(report),
@@ -159,6 +162,14 @@ def write_html_report(
         parts += [
             "<h2>IoU by number of views</h2>",
             _table(["views", "IoU"], [(", ".join(v["views"]), v["iou"]) for v in report["per_views"].values()]),
+        ]
+    if "hull" in report:
+        hull = report["hull"]
+        parts += [
+            "<h2>beside the visual hull of the true masks</h2>",
+            _table(["kind", "model IoU", "hull IoU", "lead"],
+                   [("all", report["metrics"]["iou"], hull["iou"], hull["lead"])]
+                   + [(kind, v["model"], v["hull"], v["lead"]) for kind, v in hull["per_kind"].items()]),
         ]
     if records:
         parts.append(_curves(records))

@@ -2,7 +2,8 @@
 
 The source decides where its data lives by default (the synthetic source: ``datasets/<hash of the
 data section>``, generated when absent), checks that it fits the pipeline, and opens each split.
-A folder of meshes becomes a test split the pipeline reads (:func:`mesh_test_set`).
+A folder of meshes becomes a test split the pipeline reads (:func:`mesh_test_set`), and so does each of the
+fixed held-out sets of docs/generalisation.md (:func:`heldout_test_set`).
 """
 
 from __future__ import annotations
@@ -12,13 +13,14 @@ import os
 from pathlib import Path
 from typing import Optional
 
-from ..config.data import RigSpec, SplitSpec
+from ..config.data import HELDOUT_SETS, DataSpec, RigSpec
 from ..config.schema import PipelineSpec
 from ..contracts.geometry import without_camera
 from ..contracts.nodes import StageSpec
 from ..data.sources import DATASETS_DIR, build_source, data_hash
 
-__all__ = ["DATASETS_DIR", "data_hash", "dataset_root", "ensure_dataset", "mesh_test_set", "open_split"]
+__all__ = ["DATASETS_DIR", "data_hash", "dataset_root", "ensure_dataset", "heldout_test_set", "mesh_test_set",
+           "open_split"]
 
 
 def dataset_root(spec: PipelineSpec, data: Optional[str | os.PathLike] = None) -> Path:
@@ -37,19 +39,32 @@ def ensure_dataset(spec: PipelineSpec, root: Path, progress: bool = True) -> Pat
     return build_source(spec.data).prepare(Path(root), progress=progress)
 
 
+def _as_test_set(data: DataSpec, **content) -> DataSpec:
+    """The pipeline's data section as a test set to render (its rig and views, resolution, image size, pose,
+    points; views of a dataset's own, R2N2's, through the r2n2 rig), every sample in the test split, with
+    ``content`` (kinds, appearance, seed, samples) put in."""
+    rig = RigSpec(type="r2n2") if data.rig.type == "orthographic5" and without_camera(data.views) else data.rig
+    dumped = data.model_dump()
+    dumped.update(rig=rig.model_dump(), split={"train": 0, "val": 0, "test": 1}, **content)
+    return DataSpec.model_validate(dumped)
+
+
+def _reading(spec: PipelineSpec, rendered: DataSpec, root: Path) -> tuple[PipelineSpec, Path]:
+    """The pipeline reading the test set ``rendered`` made at ``root`` (the folder source)."""
+    source = StageSpec(type="folder", params={"root": str(root)})
+    return spec.model_copy(update={"data": rendered.model_copy(update={"source": source})}), root
+
+
 def mesh_test_set(spec: PipelineSpec, meshes: str | os.PathLike, root: Optional[str | os.PathLike] = None,
                   progress: bool = True) -> tuple[PipelineSpec, Path]:
     """The meshes under ``meshes`` as the test split of a dataset in recon's layout, made as the
-    pipeline's data section says (its rig and views, resolution, image size, pose, points; views of
-    a dataset's own, R2N2's, through the r2n2 rig), and the pipeline reading it (the folder source).
+    pipeline's data section says (:func:`_as_test_set`), and the pipeline reading it (the folder source).
 
     ``root`` (default: ``datasets/meshes-<hash of the folder's path and those settings>``, remade where
     the meshes changed) must otherwise be new, empty or recon's own dataset of the same settings."""
     from ..data.mesh_dataset import generate_mesh_dataset
 
-    data = spec.data
-    rig = RigSpec(type="r2n2") if data.rig.type == "orthographic5" and without_camera(data.views) else data.rig
-    rendered = data.model_copy(update={"rig": rig, "split": SplitSpec(train=0, val=0, test=1)})
+    rendered = _as_test_set(spec.data)
     if root is None:
         key = f"{Path(meshes).resolve()}\n{data_hash(rendered)}".encode()
         root = DATASETS_DIR / f"meshes-{hashlib.sha256(key).hexdigest()[:12]}"
@@ -58,5 +73,19 @@ def mesh_test_set(spec: PipelineSpec, meshes: str | os.PathLike, root: Optional[
     else:
         overwrite = False
     root = generate_mesh_dataset(root, meshes, rendered, progress=progress, overwrite=overwrite)
-    source = StageSpec(type="folder", params={"root": str(root)})
-    return spec.model_copy(update={"data": rendered.model_copy(update={"source": source})}), root
+    return _reading(spec, rendered, Path(root))
+
+
+def heldout_test_set(spec: PipelineSpec, name: str, root: Optional[str | os.PathLike] = None,
+                     progress: bool = True) -> tuple[PipelineSpec, Path]:
+    """The held-out set ``name`` (``HELDOUT_SETS``: its kinds, appearance, seed and size) as the test split
+    of a synthetic dataset made as the pipeline's data section says (:func:`_as_test_set`), and the pipeline
+    reading it. ``root`` (default: ``datasets/<name>-<hash of its settings>``) must otherwise be new, empty or
+    recon's own dataset of the same settings (then it is reused as it is)."""
+    from ..data.generator import generate_dataset
+
+    held = HELDOUT_SETS[name]
+    rendered = _as_test_set(spec.data, kinds=list(held.kinds), appearance=held.appearance, seed=held.seed,
+                            samples=held.samples)
+    root = Path(root) if root is not None else DATASETS_DIR / f"{name}-{data_hash(rendered)}"
+    return _reading(spec, rendered, generate_dataset(root, rendered, progress=progress))
