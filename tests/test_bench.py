@@ -219,3 +219,15 @@ def test_a_sweep_that_cannot_run_is_refused(capsys, sweep, message):
     sets = [a for s in TINY for a in ("--set", s)]
     assert main(["bench", "--pipeline", "enhanced_pix2vox_cpu", *sets, "--repeats", "1", "--sweep", sweep]) == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("fraction, noted", [(0.85, False), (8.4, True)])
+def test_a_fraction_above_the_measured_peak_is_said_to_be_no_roofline(fraction, noted):
+    from recon.core.bench.tables import _roofline_rows
+
+    peak = {"matmul_side": 256, "conv_side": 256, "matmul_gflop_s": 1.3, "conv_gflop_s": 1.3, "copy_gb_s": 18.0,
+            "ridge_flop_per_byte": 0.07}
+    done = dict.fromkeys(("model_one_sample", "model_batch", "encoder_one_sample", "encoder_batch"), fraction)
+    rows = _roofline_rows({"roofline": {"model_gflop": 1.0, "encoder_gflop": 1.0, "peak": {"bfloat16": peak},
+                                        "achieved": {"bfloat16": done}}})
+    assert any("this is no roofline" in value for _, value in rows) == noted

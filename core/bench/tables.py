@@ -42,6 +42,10 @@ def _roofline_rows(result: dict[str, Any]) -> list[tuple[str, str]]:
              f"{done['model_one_sample']:.1%} / {done['model_batch']:.1%}"),
             ("  the bare encoder, 1 sample / batch", f"{done['encoder_one_sample']:.1%} / {done['encoder_batch']:.1%}"),
         ]
+        if max(done.values()) > 1:
+            # Where a precision is emulated, its products can be slower than the model's convolutions.
+            rows.append((f"  (above {name}'s measured peak", "its products are slower here than the model's "
+                         "convolutions: this is no roofline)"))
     return rows
 
 
