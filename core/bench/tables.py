@@ -43,9 +43,9 @@ def _roofline_rows(result: dict[str, Any]) -> list[tuple[str, str]]:
             ("  the bare encoder, 1 sample / batch", f"{done['encoder_one_sample']:.1%} / {done['encoder_batch']:.1%}"),
         ]
         if max(done.values()) > 1:
-            # Where a precision is emulated, its products can be slower than the model's convolutions.
-            rows.append((f"  (above {name}'s measured peak", "its products are slower here than the model's "
-                         "convolutions: this is no roofline)"))
+            # oneDNN's convolutions can outrun the peak's two products (far so in an emulated precision).
+            rows.append((f"  (above {name}'s measured peak: the model's convolutions", "are faster here than its "
+                         "products, so this is no roofline)"))
     return rows
 
 
