@@ -7,11 +7,7 @@
 #   SKIP="pix2vox_a" bash bench/comparison.sh   # leave runs out (named under the table)
 # The text from "## What it shows" on in docs/comparison.md is kept: only the table is rewritten.
 set -euo pipefail
-if [[ "${1:-}" == "-h" || "${1:-}" == "--help" ]]; then  # usage: the comment above
-  echo "usage: bash $0 (settings in the environment, below)"
-  sed -n '2,/^set /p' "$0" | sed '$d' | sed 's/^# \{0,1\}//'
-  exit 0
-fi
+USAGE="(settings in the environment, below)" source "$(dirname "$0")/lib/usage.bash"
 cd "$(dirname "$0")/.."
 
 OUT=${OUT:-runs/comparison}

@@ -12,11 +12,7 @@
 # Usage: bench/gpu_check.sh [WORKDIR]   (default: a fresh temporary folder, kept for inspection)
 #        bench/gpu_check.sh --summary WORKDIR   (the table again from WORKDIR's logs; needs no GPU)
 set -u -o pipefail
-if [[ "${1:-}" == "-h" || "${1:-}" == "--help" ]]; then  # usage: the comment above
-  echo "usage: bash $0 [WORKDIR] | --summary WORKDIR"
-  sed -n '2,/^set /p' "$0" | sed '$d' | sed 's/^# \{0,1\}//'
-  exit 0
-fi
+USAGE="[WORKDIR] | --summary WORKDIR" source "$(dirname "$0")/lib/usage.bash"
 
 cd "$(dirname "$0")/.."
 py="${PYTHON:-python}"

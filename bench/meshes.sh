@@ -6,11 +6,7 @@
 # The checkpoint is one of the five views at 32 px, 32^3 (enhanced_pix2vox_cpu, the main job); the
 # reports go to $OUT/{model,hull,hull-synthetic}/ and the meshes and their renderings under $OUT too.
 set -euo pipefail
-if [[ "${1:-}" == "-h" || "${1:-}" == "--help" ]]; then  # usage: the comment above
-  echo "usage: bash $0 (settings in the environment, below)"
-  sed -n '2,/^set /p' "$0" | sed '$d' | sed 's/^# \{0,1\}//'
-  exit 0
-fi
+USAGE="(settings in the environment, below)" source "$(dirname "$0")/lib/usage.bash"
 cd "$(dirname "$0")/.."
 
 OUT=${OUT:-runs/meshes}

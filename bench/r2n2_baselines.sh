@@ -6,11 +6,7 @@
 #             as the lift pipeline (8 of the 24 at random, the first 1-8 a batch), with its augmentation
 # Usage: bash bench/r2n2_baselines.sh D OUT   (D: `recon data generate --pipeline recon_lift_r2n2_cpu --out D`)
 set -euo pipefail
-if [[ "${1:-}" == "-h" || "${1:-}" == "--help" ]]; then  # usage: the comment above
-  echo "usage: bash $0 D OUT"
-  sed -n '2,/^set /p' "$0" | sed '$d' | sed 's/^# \{0,1\}//'
-  exit 0
-fi
+USAGE="D OUT" source "$(dirname "$0")/lib/usage.bash"
 if [[ $# -ne 2 ]]; then
   echo "usage: bash $0 D OUT (the dataset folder and where the two runs go; --help says more)" >&2
   exit 2

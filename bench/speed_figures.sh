@@ -10,11 +10,7 @@
 # Usage: bash bench/speed_figures.sh [OUTDIR] (default bench-speed/); STEPS="roofline views" picks steps,
 #        PIPELINES="a b" the pipelines of roofline and resolution.
 set -u -o pipefail
-if [[ "${1:-}" == "-h" || "${1:-}" == "--help" ]]; then  # usage: the comment above
-  echo "usage: bash $0 [OUTDIR]"
-  sed -n '2,/^set /p' "$0" | sed '$d' | sed 's/^# \{0,1\}//'
-  exit 0
-fi
+USAGE="[OUTDIR]" source "$(dirname "$0")/lib/usage.bash"
 out="${1:-bench-speed}"
 mkdir -p "$out"
 py="${PYTHON:-python}"
