@@ -17,7 +17,8 @@ from recon.core.data.generator import Settings, manifest_for
 from recon.core.data.points import sample_surface, surface_mesh
 from recon.core.data.pose import SIZE_RANGE
 from recon.core.data.procedural import FAMILIES, MIN_THICKNESS, Procedural
-from recon.core.data.shapes import Ellipsoid, random_shape
+from recon.core.data.shapes import random_shape
+from recon.core.data.solids import Ellipsoid
 
 TINY = dict(resolution=32, image_size=32, points=64, workers=0, progress=False)
 DRAWS = 150

@@ -24,11 +24,10 @@ import torch
 from ..config.loader import load_pipeline
 from ..contracts.errors import PipelineError
 from ..data.rigs import example_cameras
-from ..evaluation.evaluate import turns
 from ..model.builder import build_loss, build_model, build_postproc
 from ..model.inference import optimise_for_inference
 from ..run.device import Precision, fast_layout, inference_precision, make_optimizer, pick_device, training_precision
-from ..run.predict import probabilities
+from ..run.predict import probabilities, turns
 from .roofline import achieved, flops, machine_peak
 from .timing import peak_memory, wall_seconds
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from skimage.measure import marching_cubes
 
-from .shapes import Shape
+from .solids import Shape
 
 MESH_CELLS = 64  # along the shape's largest side
 

@@ -23,7 +23,7 @@ from typing import Callable, Mapping
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
-from .shapes import Cone, Cylinder, Ellipsoid, Polytope, Shape, _fit
+from .solids import Cone, Cylinder, Ellipsoid, Polytope, Shape, _fit
 
 MIN_THICKNESS = 0.12  # local units: walls, plates, rod diameters
 POLYGON_CHUNK = 32768  # points per step of a polygon's distance: [chunk, edges] arrays

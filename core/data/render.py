@@ -28,7 +28,7 @@ from ..contracts.cameras import Camera
 from ..contracts.geometry import VIEWS
 from .pose import Pose
 from .raycast import first_hits
-from .shapes import Shape
+from .solids import Shape
 
 PATTERNS: tuple[str, ...] = ("plain", "stripes", "checks", "bands")
 TEXTURES: tuple[str, ...] = ("noise", "marble", "dots")  # the textured appearance's solid textures

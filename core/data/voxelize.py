@@ -14,7 +14,7 @@ from scipy import ndimage
 from ..contracts.geometry import voxel_centres
 from .points import sample_surface
 from .pose import Pose
-from .shapes import Shape
+from .solids import Shape
 
 VOXELIZERS: tuple[str, ...] = ("exact", "paper")
 

@@ -20,12 +20,11 @@ import torch
 from ..config.data import HELDOUT_SETS
 from ..config.schema import PipelineSpec
 from ..contracts.errors import PipelineError
-from ..contracts.geometry import ViewError, view_symmetries
 from ..model.builder import PostprocChain, build_postproc
 from ..run.datasets import open_split
 from ..run.device import inference_precision
 from ..run.loader import make_loader
-from ..run.predict import predict
+from ..run.predict import predict, turns
 from .metrics import MetricAccumulator, binarize, classification_scores, confusion_matrix, iou
 from .thresholds import ThresholdSweep, choose_threshold
 
@@ -52,17 +51,6 @@ class Evaluation:
 
 def _loader(spec: PipelineSpec, root: Path, split: str):
     return make_loader(open_split(spec, root, split), spec.eval.batch_size, spec.data.num_workers)
-
-
-def turns(spec: PipelineSpec) -> int:
-    """How many turns of the views each prediction averages over: with ``eval.symmetries``, the
-    views' symmetries (which they must have), else 1."""
-    if not spec.eval.symmetries:
-        return 1
-    try:
-        return len(view_symmetries(tuple(spec.data.views)))
-    except ViewError as e:
-        raise PipelineError(f"eval.symmetries: {e}; set it to false for these views") from e
 
 
 def val_threshold(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: torch.device,

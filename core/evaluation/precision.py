@@ -21,8 +21,7 @@ from ..model.builder import build_postproc
 from ..run.datasets import open_split
 from ..run.device import inference_precision
 from ..run.loader import make_loader, to_device
-from ..run.predict import forward, probabilities
-from .evaluate import turns
+from ..run.predict import forward, probabilities, turns
 from .metrics import binarize, iou
 
 

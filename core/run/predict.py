@@ -9,7 +9,9 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from ..contracts.geometry import view_symmetries
+from ..config.schema import PipelineSpec
+from ..contracts.errors import PipelineError
+from ..contracts.geometry import ViewError, view_symmetries
 from ..model.reconstructor import ReconOutput
 from .device import Precision
 from .loader import to_device
@@ -95,3 +97,14 @@ def select_views(batch: dict, views: Sequence[str]) -> dict:
         if torch.is_tensor(batch.get(key)):
             out[key] = batch[key][:, index]
     return out
+
+
+def turns(spec: PipelineSpec) -> int:
+    """How many turns of the views each prediction averages over: with ``eval.symmetries``, the
+    views' symmetries (which they must have), else 1."""
+    if not spec.eval.symmetries:
+        return 1
+    try:
+        return len(view_symmetries(tuple(spec.data.views)))
+    except ViewError as e:
+        raise PipelineError(f"eval.symmetries: {e}; set it to false for these views") from e
