@@ -31,7 +31,9 @@ TIMEOUT = 60
 MANY_PARTS_CPU_S = 0.25  # per request of 8 MB of empty parts (147,000 parts: 40 s before the parts were bounded)
 LARGE_CPU_S = 2.0  # per upload of five images of about 9.4 MB each, decoded, reconstructed and written
 PEAK_OVER_BASELINE_MB = 400  # the server's peak resident memory over its size after warming up
-LEFT_OVER_BASELINE_MB = 100  # what stays once the uploads are done: their memory is handed back
+# What stays once the uploads are done: 1 MB on most runs, 119 MB once on a clean CI-like run (after
+# the uploads at once: the threads' malloc arenas); an upload kept would leave 47 MB each, 12 of them.
+LEFT_OVER_BASELINE_MB = 250
 
 
 def _status(pid: int, key: str) -> int:
