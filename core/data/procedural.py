@@ -23,7 +23,7 @@ from typing import Callable, Mapping
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
-from .solids import Cone, Cylinder, Ellipsoid, Polytope, Shape, _fit
+from .solids import Cone, Cylinder, Ellipsoid, Polytope, Shape, fit_largest
 
 MIN_THICKNESS = 0.12  # local units: walls, plates, rod diameters
 POLYGON_CHUNK = 32768  # points per step of a polygon's distance: [chunk, edges] arrays
@@ -287,7 +287,7 @@ def _drilled_box(draw: Draws) -> Procedural:
 def _cup(draw: Draws) -> Procedural:
     square = int(draw.whole("square"))
     ratio = draw("ratio")
-    width, height = _fit(1.0, ratio)
+    width, height = fit_largest(1.0, ratio)
     wall, base = draw("wall"), draw("base")
     r, hz = width / 2, height / 2
     solid = Box(np.array([r, r, hz])) if square else _cylinder(r, hz)
@@ -322,7 +322,7 @@ def _bracket(draw: Draws) -> Procedural:
         "pinched (1.6)", semi_axes=(0.25, 0.5), e1=(0.3, 1.6), e2=(0.3, 1.6), proportions=(0.5, 1.0))
 def _superquadric(draw: Draws) -> Procedural:
     b, c = draw("proportions", 2)
-    axes = draw.rng.permutation(_fit(1.0, b, c)) / 2
+    axes = draw.rng.permutation(fit_largest(1.0, b, c)) / 2
     e1, e2 = draw("e1"), draw("e2")
     params = {"semi_axes": _floats(axes), "e1": e1, "e2": e2, "proportions": [float(b), float(c)]}
     return Procedural("superquadric", params, np.asarray(axes), body=Superquadric(np.asarray(axes), e1, e2),
@@ -337,7 +337,7 @@ VASE_SAMPLES = 3  # profile points per span between control radii
         wall=(0.12, 0.16), base=(0.12, 0.2))
 def _vase(draw: Draws) -> Procedural:
     count = int(draw.whole("controls"))
-    diameter, height = _fit(1.0, draw("ratio"))
+    diameter, height = fit_largest(1.0, draw("ratio"))
     hollow = int(draw.whole("hollow"))
     profile = draw("profile", count)
     if hollow:

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..config.data import KNOWN_KINDS
 from .procedural import FAMILIES, random_procedural
-from .solids import Cone, Cylinder, Ellipsoid, Polytope, Shape, Torus, _fit, _prism, _pyramid
+from .solids import Cone, Cylinder, Ellipsoid, Polytope, Shape, Torus, fit_largest, prism, pyramid
 
 
 def random_shape(kind: str, rng: np.random.Generator) -> Shape:
@@ -24,15 +24,15 @@ def random_shape(kind: str, rng: np.random.Generator) -> Shape:
     if kind == "sphere":
         return Ellipsoid("sphere", {"radius": 0.5}, np.full(3, 0.5))
     if kind == "ellipsoid":
-        a, b, c = _fit(1.0, rng.uniform(0.45, 0.8), rng.uniform(0.3, 0.65))
+        a, b, c = fit_largest(1.0, rng.uniform(0.45, 0.8), rng.uniform(0.3, 0.65))
         axes = rng.permutation([a, b, c]) / 2
         return Ellipsoid("ellipsoid", {"semi_axes": [float(x) for x in axes]}, np.asarray(axes))
     if kind == "cylinder":
-        diameter, height = _fit(1.0, rng.uniform(0.5, 2.0))
+        diameter, height = fit_largest(1.0, rng.uniform(0.5, 2.0))
         return Cylinder("cylinder", {"radius": diameter / 2, "height": height},
                         np.array([diameter / 2, diameter / 2, height / 2]))
     if kind == "cone":
-        diameter, height = _fit(1.0, rng.uniform(0.8, 1.8))
+        diameter, height = fit_largest(1.0, rng.uniform(0.8, 1.8))
         return Cone("cone", {"radius": diameter / 2, "height": height},
                     np.array([diameter / 2, diameter / 2, height / 2]))
     if kind == "torus":
@@ -42,9 +42,9 @@ def random_shape(kind: str, rng: np.random.Generator) -> Shape:
         return Torus("torus", {"major_radius": major, "minor_radius": minor},
                      np.array([major + minor, major + minor, minor]))
     if kind == "pyramid":
-        return _pyramid(*_fit(1.0, rng.uniform(0.8, 1.0), rng.uniform(0.6, 1.4)))
+        return pyramid(*fit_largest(1.0, rng.uniform(0.8, 1.0), rng.uniform(0.6, 1.4)))
     if kind == "prism":
-        return _prism(*_fit(1.0, rng.uniform(1.0, 2.0), rng.uniform(0.6, 1.2)))
+        return prism(*fit_largest(1.0, rng.uniform(1.0, 2.0), rng.uniform(0.6, 1.2)))
     if kind in FAMILIES:
         return random_procedural(kind, rng)
     raise ValueError(f"unknown shape kind {kind!r}; known: {', '.join(KNOWN_KINDS)}")

@@ -137,7 +137,7 @@ def _planes_through(points_on: np.ndarray, normals: np.ndarray) -> tuple[np.ndar
     return n, (n * points_on).sum(-1)
 
 
-def _pyramid(width: float, depth: float, height: float) -> Polytope:
+def pyramid(width: float, depth: float, height: float) -> Polytope:
     """A rectangular base at z = -height/2 and its apex at z = +height/2."""
     hx, hy, hz = width / 2, depth / 2, height / 2
     normals = np.array([[0, 0, -1], [height, 0, hx], [-height, 0, hx], [0, height, hy], [0, -height, hy]], float)
@@ -147,7 +147,7 @@ def _pyramid(width: float, depth: float, height: float) -> Polytope:
     return Polytope("pyramid", params, np.array([hx, hy, hz]), normals=n, offsets=d)
 
 
-def _prism(width: float, length: float, height: float) -> Polytope:
+def prism(width: float, length: float, height: float) -> Polytope:
     """A triangular prism: an isosceles triangle in the x-z plane (apex up) extruded along y."""
     hx, hy, hz = width / 2, length / 2, height / 2
     normals = np.array([[0, 0, -1], [height, 0, hx], [-height, 0, hx], [0, 1, 0], [0, -1, 0]], float)
@@ -157,7 +157,7 @@ def _prism(width: float, length: float, height: float) -> Polytope:
     return Polytope("prism", params, np.array([hx, hy, hz]), normals=n, offsets=d)
 
 
-def _fit(*dims: float) -> list[float]:
+def fit_largest(*dims: float) -> list[float]:
     """Scale dimensions so that the largest is 1: proportions are random, size is the pose's job."""
     top = max(dims)
     return [float(d / top) for d in dims]
