@@ -371,6 +371,44 @@ def test_opposite_exits_are_read_off_the_opposite_views_entries():
         torch.testing.assert_close(fuser(picked, views).aux["far"], own(picked, views).aux["far"])
 
 
+def test_inside_hull_bounds_the_voxels_by_the_hull_of_the_predicted_silhouettes():
+    voxels = ball_grid(16)
+    fuser = lift_fuser(map_channels=3, fusion=["min"], intervals=True, inside_hull=True)
+    masks = random_masks(VIEW_NAMES, 16)
+    maps = true_ray_maps(voxels, VIEW_NAMES)
+    maps[0, :, 0] = torch.where(as_maps(masks, VIEW_NAMES)[0, :, 0] > 0.5, 20.0, -20.0)
+    out = fuser(maps, VIEW_NAMES)
+    np.testing.assert_array_equal(fuser.bound(out, 16)[0].numpy() > 0, visual_hull(masks, 16))
+    # At twice the side the hull is the same, each voxel split into its eight.
+    fine = fuser.bound(out, 32)[0].numpy() > 0
+    np.testing.assert_array_equal(fine, np.kron(visual_hull(masks, 16), np.ones((2, 2, 2), dtype=bool)))
+    assert lift_fuser(map_channels=3, fusion=["min"], intervals=True).bound(out, 16) is None
+
+
+def test_a_model_inside_its_hull_predicts_nothing_outside_it_and_teaches_the_silhouettes():
+    spec = load_pipeline(
+        "recon_lift_general_cpu",
+        ["data.image_size=32", "data.resolution=32", "model.fuser.params.resolution=16",
+         "model.decoder.params.resolution=32"],
+    )
+    model = build_model(spec)
+    images = torch.randn(2, 5, 3, 32, 32)
+    out = model(images)
+    fused = model.fuser(model.encoder.encode(images, None), VIEW_NAMES)
+    free, hull = model.decoder(fused.fused), model.fuser.bound(fused, 32)
+    torch.testing.assert_close(out.logits, torch.minimum(free, hull))
+    assert (hull < free).any() and (hull > free).any()  # both the hull and the decoder carve somewhere
+    # The voxels the hull caps send the model's loss to the silhouettes' maps (channel 0) alone.
+    features = model.encoder.encode(images, None).detach().requires_grad_(True)
+    fused = model.fuser(features, VIEW_NAMES)
+    capped = model.fuser.bound(fused, 32) < model.decoder(fused.fused)
+    torch.minimum(model.decoder(fused.fused), model.fuser.bound(fused, 32))[capped].sum().backward()
+    assert features.grad[:, :, 0].abs().sum() > 0 and not features.grad[:, :, 1:].any()
+    with pytest.raises(PipelineError, match="inside_hull carves inside the intervals' predicted silhouettes"):
+        load_pipeline("recon_lift_general_cpu", ["model.fuser.params.intervals=false",
+                                                 "model.fuser.params.exits=predicted"])
+
+
 def test_settings_that_need_another_are_refused_by_the_params():
     with pytest.raises(
         PipelineError,

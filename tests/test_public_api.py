@@ -32,8 +32,8 @@ BUILTIN = {
     "postproc": ["closing", "dilation", "fill_holes", "gaussian", "largest_component", "threshold"],
 }
 BUILTIN_PIPELINES = ["enhanced_pix2vox", "enhanced_pix2vox_cpu", "enhanced_pix2vox_shapenet", "learned_hull_cpu",
-                     "pix2vox_a", "pix2vox_f", "recon_lift", "recon_lift_cpu", "recon_lift_r2n2_cpu",
-                     "recon_lift_shapenet", "visual_hull"]
+                     "pix2vox_a", "pix2vox_f", "recon_lift", "recon_lift_cpu", "recon_lift_general_cpu",
+                     "recon_lift_r2n2_cpu", "recon_lift_shapenet", "visual_hull"]
 
 
 def test_every_builtin_plugin_is_registered_and_no_other():

@@ -107,6 +107,12 @@ class Fuser(Stage, nn.Module):
         defines this."""
         raise NotImplementedError(f"fuser {self.name!r} returns aux predictions but defines no loss for them")
 
+    def bound(self, out: FusionOutput, resolution: int) -> Optional[torch.Tensor]:
+        """Logits ``[B, R, R, R]`` that the decoder's are capped at (the model's logits are the
+        voxelwise minimum of the two), or None for no cap: e.g. a hull that a prediction stays
+        inside whatever the decoder learns."""
+        return None
+
 
 class Decoder(Stage, nn.Module):
     """The fused feature to occupancy logits ``[B, R, R, R]``."""

@@ -55,7 +55,11 @@ class Reconstructor(nn.Module):
             )
         features = self.encoder.encode(images, masks)
         fused = self.fuser(features, views, cameras=cameras) if self.fuser.uses_cameras else self.fuser(features, views)
-        return ReconOutput(self.decoder(fused.fused), fused.weights, fused.aux)
+        logits = self.decoder(fused.fused)
+        bound = self.fuser.bound(fused, logits.shape[-1])
+        if bound is not None:
+            logits = torch.minimum(logits, bound.to(logits.dtype))
+        return ReconOutput(logits, fused.weights, fused.aux)
 
     def auxiliary_losses(self, out: ReconOutput, target: torch.Tensor) -> dict[str, torch.Tensor]:
         """The fuser's own loss terms for ``out`` against target grids ``[B, R, R, R]`` (none: {})."""

@@ -88,6 +88,11 @@ class LiftParams(Params):
         "object; opposite: read off the opposite view's entries where "
         "that view is given, predicted elsewhere",
     )
+    inside_hull: bool = Field(
+        False,
+        description="intervals: keep the prediction inside the hull of the views' predicted silhouettes (a "
+        "voxel's logit is at most its views' lowest hit logit), so the network only carves what they leave",
+    )
     interval_weight: float = Field(1.0, ge=0, description="weight of the intervals' loss terms in training")
     sharpness: float = Field(4.0, gt=0, description="slope of the soft interval's edges, per voxel")
 
@@ -95,6 +100,8 @@ class LiftParams(Params):
     def _settings_that_need_another(self) -> "LiftParams":
         if self.exits != "predicted" and not self.intervals:
             raise ValueError("exits sets where the intervals' rays leave the object, and intervals is false")
+        if self.inside_hull and not self.intervals:
+            raise ValueError("inside_hull carves inside the intervals' predicted silhouettes, and intervals is false")
         if self.pair_channels is not None and not {"pairs", "variance"} & set(self.fusion):
             raise ValueError("pair_channels sets how pairs and variance compare, and fusion has neither")
         return self
@@ -125,7 +132,7 @@ class LiftFuser(Fuser):
             params.interval_weight,
             params.sharpness,
         )
-        self.exits = params.exits
+        self.exits, self.inside_hull = params.exits, params.inside_hull
         c = ctx.input.channels
         if self.intervals and c < 3:
             raise PipelineError(
@@ -250,6 +257,19 @@ class LiftFuser(Fuser):
             if len(by_statistic) > 1
             else by_statistic[self.fusion[0]]
         )
+
+    def bound(self, out: FusionOutput, resolution: int) -> Optional[torch.Tensor]:
+        """With ``inside_hull``, the hull of the views' predicted silhouettes at the output's side, as
+        logits: per voxel the lowest of its views' hit logits (a sigmoid's minimum is the sigmoid of
+        the minimum). The hit maps learn from the model's loss through it as well as from their own."""
+        if not self.inside_hull:
+            return None
+        hit, cameras = out.aux["hit"], out.aux["cameras"]
+        hull = None
+        for i in range(hit.shape[1]):
+            seen = lift_through(hit[:, i, None], cameras[:, i], resolution)[:, 0]
+            hull = seen if hull is None else torch.minimum(hull, seen)
+        return hull
 
     def ray_maps(self, features: torch.Tensor, cameras: torch.Tensor) -> dict[str, Any]:
         """Channels 0-2 at the pixels of the views' rays ``[B, V, h, w]`` (the grid's for the five

@@ -1,0 +1,16 @@
+# recon_lift_cpu's design taught to carve rather than to know the eight kinds: the eight beside the
+# six procedural families that the held-out set leaves out, drawn in the four mixed looks, and the
+# prediction never outside the hull of its own predicted silhouettes (docs/generalisation.md).
+base: recon_lift_cpu
+description: recon_lift_cpu on the eight kinds and six procedural families in mixed looks, carved inside its predicted hull.
+data:
+  samples: 1200
+  # The eight kinds and procedural-train: drilled_box, cup and rods stay unseen for heldout-families.
+  kinds: [cube, sphere, cylinder, cone, torus, pyramid, prism, ellipsoid, procedural-train]
+  # shaded, flat, textured, studio: one per sample; foreign stays unseen for second-appearance.
+  appearance: mix
+model:
+  fuser:
+    # Each voxel's logit at most its views' lowest hit logit: outside the predicted silhouettes'
+    # hull nothing is predicted, so the network learns only what to carve from it.
+    params: {inside_hull: true}
