@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -13,6 +14,8 @@ from recon.core.cli import main
 from recon.core.model.inference import fold_batchnorm, optimise_for_inference
 
 from support import TINY
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -231,3 +234,32 @@ def test_a_fraction_above_the_measured_peak_is_said_to_be_no_roofline(fraction, 
     rows = _roofline_rows({"roofline": {"model_gflop": 1.0, "encoder_gflop": 1.0, "peak": {"bfloat16": peak},
                                         "achieved": {"bfloat16": done}}})
     assert any("this is no roofline" in value for _, value in rows) == noted
+
+
+def test_the_generalisation_table_sets_each_kind_beside_the_hull(tmp_path, capsys, monkeypatch):
+    import runpy
+
+    def report(folder, model, hull, per_kind):
+        (tmp_path / folder).mkdir()
+        path = tmp_path / folder / "report.json"
+        path.write_text(json.dumps({"dataset": "D", "metrics": {"iou": model}, "hull": {
+            "iou": hull, "per_kind": {k: {"model": m, "hull": h} for k, (m, h) in per_kind.items()}}}))
+        return str(path)
+
+    paths = [report("own", 0.8, 0.7, {"cube": (0.9, 0.7), "torus": (0.7, 0.75)}),
+             report("second", 0.6, 0.5, {"cup": (0.6, 0.5)})]
+    script = str(ROOT / "bench" / "generalisation_table.py")
+    monkeypatch.setattr("sys.argv", [script, *paths])
+    runpy.run_path(script, run_name="__main__")
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[2:] == ["| own | all | 0.800 | 0.700 | +0.100 |", "| own | cube | 0.900 | 0.700 | +0.200 |",
+                         "| own | torus | 0.700 | 0.750 | -0.050 |", "| own | lowest lead: torus | | | -0.050 |",
+                         "| second | all | 0.600 | 0.500 | +0.100 |", "| second | cup | 0.600 | 0.500 | +0.100 |",
+                         "| second | lowest lead: cup | | | +0.100 |"]
+    (tmp_path / "own" / "report.json").write_text(json.dumps({"dataset": "D", "metrics": {"iou": 0.8}}))
+    for bad, message in ((paths[0], "has no hull beside the model: evaluate with --against-hull"),
+                         (str(tmp_path / "absent.json"), "is not a report")):
+        monkeypatch.setattr("sys.argv", [script, bad])
+        with pytest.raises(SystemExit) as done:
+            runpy.run_path(script, run_name="__main__")
+        assert done.value.code == 2 and message in capsys.readouterr().err
