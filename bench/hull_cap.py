@@ -1,0 +1,59 @@
+"""Where an ``inside_hull`` model loses to the hull: per kind of a dataset's test split, the share of the true
+voxels inside the model's cap (the hull of its predicted silhouettes) and inside the true masks' hull, and the
+IoU of the model, of its cap and of the true hull (one pass, no turns, threshold 0.5).
+
+    python bench/hull_cap.py RUN DATASET [--every N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from recon.core.contracts.geometry import visual_hull
+from recon.core.data.dataset import MultiViewDataset
+from recon.core.run.checkpoint import load_model
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path, help="a run folder of a pipeline whose lift fuser has inside_hull")
+    parser.add_argument("dataset", type=Path, help="a dataset of the conventions' five views (its test split)")
+    parser.add_argument("--every", type=int, default=1, help="take every N-th sample")
+    args = parser.parse_args()
+    spec, model, _ = load_model(args.run / "checkpoints" / "best.pt")
+    if not getattr(model.fuser, "inside_hull", False):
+        print(f"error: {args.run}'s fuser does not keep its prediction inside a hull (inside_hull)", file=sys.stderr)
+        sys.exit(2)
+    model.eval()
+    views = tuple(spec.data.views)
+    data = MultiViewDataset(args.dataset, "test", views=views, image_size=spec.data.image_size)
+    rows: dict[str, list[tuple[float, ...]]] = {}
+    for i in range(0, len(data), args.every):
+        item = data[i]
+        with torch.no_grad():
+            fused = model.fuser(model.encoder.encode(item["images"][None], None), views)
+            cap = model.fuser.bound(fused, model.resolution)
+            predicted = (torch.minimum(model.decoder(fused.fused), cap)[0] > 0).numpy()
+        truth, cap = item["voxels"].numpy() > 0.5, cap[0].numpy() > 0
+        hull = visual_hull({v: item["masks"][k].numpy() > 0.5 for k, v in enumerate(views)}, model.resolution)
+        rows.setdefault(item["kind"], []).append(
+            ((cap & truth).sum() / truth.sum(), (hull & truth).sum() / truth.sum(),
+             iou(predicted, truth), iou(cap, truth), iou(hull, truth)))
+    print("| kind | samples | truth inside the cap | inside the true hull | IoU model | IoU cap | IoU true hull |")
+    print("|---|---|---|---|---|---|---|")
+    for kind, r in sorted(rows.items()):
+        m = np.mean(r, axis=0)
+        print(f"| {kind} | {len(r)} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} | {m[3]:.3f} | {m[4]:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
