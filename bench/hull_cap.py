@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from recon.core import FusionOutput
 from recon.core.contracts.geometry import visual_hull
 from recon.core.data.dataset import MultiViewDataset
 from recon.core.run.checkpoint import load_model
@@ -40,9 +41,9 @@ def main() -> None:
     for i in range(0, len(data), args.every):
         item = data[i]
         with torch.no_grad():
-            fused = model.fuser(model.encoder.encode(item["images"][None], None), views)
-            cap = model.fuser.bound(fused, model.resolution)
-            predicted = (torch.minimum(model.decoder(fused.fused), cap)[0] > 0).numpy()
+            out = model(item["images"][None], views)
+            cap = model.fuser.bound(FusionOutput(None, None, out.aux), model.resolution)
+        predicted = (out.logits[0] > 0).numpy()
         truth, cap = item["voxels"].numpy() > 0.5, cap[0].numpy() > 0
         hull = visual_hull({v: item["masks"][k].numpy() > 0.5 for k, v in enumerate(views)}, model.resolution)
         rows.setdefault(item["kind"], []).append(
