@@ -1,6 +1,8 @@
 """Where an ``inside_hull`` model loses to the hull: per kind of a dataset's test split, the share of the true
-voxels inside the model's cap (the hull of its predicted silhouettes) and inside the true masks' hull, and the
-IoU of the model, of its cap and of the true hull (one pass, no turns, threshold 0.5).
+voxels inside the model's cap (the hull of its predicted silhouettes), inside the hull of the true masks at the
+side the silhouettes are predicted at (what that side alone would cost) and inside the true masks' hull; the
+predicted silhouettes' recall and precision per view against the true masks at their side; and the IoU of the
+model, of its cap and of the true hull (one pass, no turns, threshold 0.5).
 
     python bench/hull_cap.py RUN DATASET [--every N]
 """
@@ -13,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from recon.core import FusionOutput
 from recon.core.contracts.geometry import visual_hull
@@ -43,17 +46,26 @@ def main() -> None:
         with torch.no_grad():
             out = model(item["images"][None], views)
             cap = model.fuser.bound(FusionOutput(None, None, out.aux), model.resolution)
+            silhouettes = out.aux.get("silhouettes", out.aux["hit"])[0] > 0  # [V, h, w], the cap's maps
+            # A pixel of the silhouettes' side is the object's if any image pixel inside it is.
+            seen = F.adaptive_max_pool2d(item["masks"].float(), silhouettes.shape[-2:]) > 0.5
+            at_side = model.fuser.bound(FusionOutput(None, None, {"hit": seen[None].float() - 0.5,
+                                                                  "cameras": out.aux["cameras"]}), model.resolution)
         predicted = (out.logits[0] > 0).numpy()
-        truth, cap = item["voxels"].numpy() > 0.5, cap[0].numpy() > 0
+        truth, cap, at_side = item["voxels"].numpy() > 0.5, cap[0].numpy() > 0, at_side[0].numpy() > 0
         hull = visual_hull({v: item["masks"][k].numpy() > 0.5 for k, v in enumerate(views)}, model.resolution)
+        both = (silhouettes & seen).sum(dim=(1, 2)).float()
         rows.setdefault(item["kind"], []).append(
-            ((cap & truth).sum() / truth.sum(), (hull & truth).sum() / truth.sum(),
+            ((cap & truth).sum() / truth.sum(), (at_side & truth).sum() / truth.sum(),
+             (hull & truth).sum() / truth.sum(),
+             float((both / seen.sum(dim=(1, 2)).clamp(min=1)).mean()),
+             float((both / silhouettes.sum(dim=(1, 2)).clamp(min=1)).mean()),
              iou(predicted, truth), iou(cap, truth), iou(hull, truth)))
-    print("| kind | samples | truth inside the cap | inside the true hull | IoU model | IoU cap | IoU true hull |")
-    print("|---|---|---|---|---|---|---|")
+    print("| kind | samples | truth inside the cap | inside the true hull at the silhouettes' side | inside the true "
+          "hull | silhouettes' recall | precision | IoU model | IoU cap | IoU true hull |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for kind, r in sorted(rows.items()):
-        m = np.mean(r, axis=0)
-        print(f"| {kind} | {len(r)} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} | {m[3]:.3f} | {m[4]:.3f} |")
+        print(f"| {kind} | {len(r)} | " + " | ".join(f"{m:.3f}" for m in np.mean(r, axis=0)) + " |")
 
 
 if __name__ == "__main__":

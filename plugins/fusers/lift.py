@@ -93,6 +93,12 @@ class LiftParams(Params):
         description="intervals: keep the prediction inside the hull of the views' predicted silhouettes (a "
         "voxel's logit is at most its views' lowest hit logit), so the network only carves what they leave",
     )
+    hits: Literal["rays", "map"] = Field(
+        "rays",
+        description="intervals: where each view's hit channel is supervised; rays: at the pixels its rays are "
+        "read at (R'xR' for the five views); map: at the encoder map's own pixels against the target at the "
+        "output's side, the rays' hits its max-pool there and inside_hull's cap lifted from it (thin parts)",
+    )
     interval_weight: float = Field(1.0, ge=0, description="weight of the intervals' loss terms in training")
     sharpness: float = Field(4.0, gt=0, description="slope of the soft interval's edges, per voxel")
 
@@ -102,6 +108,8 @@ class LiftParams(Params):
             raise ValueError("exits sets where the intervals' rays leave the object, and intervals is false")
         if self.inside_hull and not self.intervals:
             raise ValueError("inside_hull carves inside the intervals' predicted silhouettes, and intervals is false")
+        if self.hits != "rays" and not self.intervals:
+            raise ValueError("hits sets where the intervals' silhouettes are supervised, and intervals is false")
         if self.pair_channels is not None and not {"pairs", "variance"} & set(self.fusion):
             raise ValueError("pair_channels sets how pairs and variance compare, and fusion has neither")
         return self
@@ -132,7 +140,7 @@ class LiftFuser(Fuser):
             params.interval_weight,
             params.sharpness,
         )
-        self.exits, self.inside_hull = params.exits, params.inside_hull
+        self.exits, self.inside_hull, self.hits = params.exits, params.inside_hull, params.hits
         c = ctx.input.channels
         if self.intervals and c < 3:
             raise PipelineError(
@@ -264,7 +272,7 @@ class LiftFuser(Fuser):
         the minimum). The hit maps learn from the model's loss through it as well as from their own."""
         if not self.inside_hull:
             return None
-        hit, cameras = out.aux["hit"], out.aux["cameras"]
+        hit, cameras = out.aux.get("silhouettes", out.aux["hit"]), out.aux["cameras"]
         hull = None
         for i in range(hit.shape[1]):
             seen = lift_through(hit[:, i, None], cameras[:, i], resolution)[:, 0]
@@ -276,13 +284,19 @@ class LiftFuser(Fuser):
         views): hit logits, entry and exit depths, the depths read as fractions of the predicted
         hull's span along each ray, counted from its ends (the span is a constant there: the
         silhouettes learn from their own loss, not through the hull); with ``exits: opposite``,
-        channel 2 goes unread where a view looks back."""
+        channel 2 goes unread where a view looks back. With ``hits: map`` also the hit logits at the
+        map's own pixels (``silhouettes``); where the rays are read coarser, their hit is its max-pool
+        (a ray hits if any of the finer rays it holds does)."""
         # The table's names where every camera is a view of the table: the exact axis-aligned rays.
         names = [table_view(cameras[:, i]) for i in range(cameras.shape[1])]
         table = tuple(names) if all(names) else None
         head = features[:, :, :3].float()
+        silhouettes = head[:, :, 0]
         if table is not None:
             head = resample_maps(head, self.resolution, self.sampling)
+            if self.hits == "map" and silhouettes.shape[-1] > self.resolution:
+                pooled = F.adaptive_max_pool2d(silhouettes.flatten(0, 1), self.resolution)
+                head = torch.cat([pooled.unflatten(0, silhouettes.shape[:2])[:, :, None], head[:, :, 1:]], dim=2)
         with torch.no_grad():
             _, low, high = hull_rays(head[:, :, 0] > 0, cameras, self.resolution, views=table)
         span = high - low
@@ -296,12 +310,17 @@ class LiftFuser(Fuser):
                  for i, (name, o) in enumerate(zip(table, opposites))],
                 dim=1,
             )
-        return {"hit": head[:, :, 0], "near": near, "far": far, "cameras": cameras}
+        maps = {"hit": head[:, :, 0], "near": near, "far": far, "cameras": cameras}
+        if self.hits == "map":
+            maps["silhouettes"] = silhouettes
+        return maps
 
     def auxiliary_losses(self, aux: dict[str, Any], target: torch.Tensor) -> dict[str, torch.Tensor]:
         """Each view's hit (BCE) and entry and exit depths (L1 in depth fractions, where the ray hits)
         against the target's rays at the lifted resolution, where a voxel is occupied if any of
-        the target's voxels inside it is (so the intervals never carve into the object)."""
+        the target's voxels inside it is (so the intervals never carve into the object); with
+        ``hits: map`` the hit at the map's pixels against the rays of the target itself."""
+        fine = aux.get("silhouettes")
         grids = target.float()
         if grids.shape[-1] != self.resolution:
             grids = F.adaptive_max_pool3d(grids[:, None], self.resolution)[:, 0]
@@ -309,7 +328,11 @@ class LiftFuser(Fuser):
         cameras, v = aux["cameras"], aux["hit"].shape[1]
         for i in range(v):
             hit, near, far = rays_of_grid(grids > 0.5, cameras[:, i], *aux["hit"].shape[-2:])
-            hit_loss = hit_loss + F.binary_cross_entropy_with_logits(aux["hit"][:, i], hit.float())
+            if fine is None:
+                hit_loss = hit_loss + F.binary_cross_entropy_with_logits(aux["hit"][:, i], hit.float())
+            else:
+                seen = rays_of_grid(target > 0.5, cameras[:, i], *fine.shape[-2:])[0]
+                hit_loss = hit_loss + F.binary_cross_entropy_with_logits(fine[:, i], seen.float())
             error = (aux["near"][:, i] - near).abs() + (aux["far"][:, i] - far).abs()
             depth_loss = depth_loss + (error * hit).sum() / hit.sum().clamp(min=1)
         w = self.interval_weight
