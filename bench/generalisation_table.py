@@ -24,10 +24,14 @@ def rows(path: Path) -> list[tuple[str, str, float, float]]:
         refuse(f"{path} is not a report: {e}")
     if "hull" not in report:
         refuse(f"{path} has no hull beside the model: evaluate with --against-hull")
-    name = path.parent.name
-    hull = report["hull"]
-    out = [(name, "all", report["metrics"]["iou"], hull["iou"])]
-    return out + [(name, kind, k["model"], k["hull"]) for kind, k in sorted(hull["per_kind"].items())]
+    name, hull = path.parent.name, report["hull"]
+    try:
+        # A dataset without kinds (a user's folder) has no per-kind rows: its report gives the whole set only.
+        return [(name, "all", float(report["metrics"]["iou"]), float(hull["iou"]))] + [
+            (name, kind, float(k["model"]), float(k["hull"])) for kind, k in sorted(hull.get("per_kind", {}).items())
+        ]
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        refuse(f"{path} is not a report of `recon evaluate --against-hull`: {type(e).__name__} {e}")
 
 
 def main() -> None:
@@ -39,8 +43,9 @@ def main() -> None:
         table = rows(path)
         for name, kind, model, hull in table:
             print(f"| {name} | {kind} | {model:.3f} | {hull:.3f} | {model - hull:+.3f} |")
-        lowest = min(table[1:], key=lambda r: r[2] - r[3])
-        print(f"| {table[0][0]} | lowest lead: {lowest[1]} | | | {lowest[2] - lowest[3]:+.3f} |")
+        if len(table) > 1:
+            lowest = min(table[1:], key=lambda r: r[2] - r[3])
+            print(f"| {table[0][0]} | lowest lead: {lowest[1]} | | | {lowest[2] - lowest[3]:+.3f} |")
 
 
 if __name__ == "__main__":

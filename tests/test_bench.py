@@ -256,8 +256,17 @@ def test_the_generalisation_table_sets_each_kind_beside_the_hull(tmp_path, capsy
                          "| own | torus | 0.700 | 0.750 | -0.050 |", "| own | lowest lead: torus | | | -0.050 |",
                          "| second | all | 0.600 | 0.500 | +0.100 |", "| second | cup | 0.600 | 0.500 | +0.100 |",
                          "| second | lowest lead: cup | | | +0.100 |"]
+    # A dataset without kinds: the whole set's row alone.
+    (tmp_path / "own" / "report.json").write_text(json.dumps({"dataset": "D", "metrics": {"iou": 0.8},
+                                                              "hull": {"iou": 0.7}}))
+    monkeypatch.setattr("sys.argv", [script, paths[0]])
+    runpy.run_path(script, run_name="__main__")
+    assert capsys.readouterr().out.splitlines()[2:] == ["| own | all | 0.800 | 0.700 | +0.100 |"]
+    (tmp_path / "second" / "report.json").write_text(json.dumps({"dataset": "D", "metrics": {},
+                                                                 "hull": {"iou": 0.7}}))
     (tmp_path / "own" / "report.json").write_text(json.dumps({"dataset": "D", "metrics": {"iou": 0.8}}))
     for bad, message in ((paths[0], "has no hull beside the model: evaluate with --against-hull"),
+                         (paths[1], "is not a report of `recon evaluate --against-hull`: KeyError 'iou'"),
                          (str(tmp_path / "absent.json"), "is not a report")):
         monkeypatch.setattr("sys.argv", [script, bad])
         with pytest.raises(SystemExit) as done:
