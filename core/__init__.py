@@ -32,6 +32,7 @@ from .contracts.cameras import (
 )
 from .contracts.errors import CheckpointError, DataError, PipelineError, PluginError, ReconError, ShapeError
 from .contracts.features import FeatureSpec
+from .contracts.files import read_json
 from .contracts.geometry import (
     VIEW_NAMES,
     ViewError,
@@ -128,7 +129,7 @@ __all__ = [
     "IMAGENET_MEAN", "IMAGENET_STD", "denormalize", "normalize", "Augmenter", "MultiViewDataset", "collate_views",
     "generate_dataset", "generate_mesh_dataset", "MANIFEST", "read_manifest", "DATASETS_DIR", "data_hash",
     # files
-    "Binvox", "read_binvox", "write_binvox",
+    "Binvox", "read_binvox", "write_binvox", "read_json",
     # a user's images
     "ReconstructionPipeline",
 ]

@@ -290,6 +290,16 @@ def test_recon_reconstruct_reads_a_cameras_file(lift_checkpoint, tmp_path, capsy
     assert main(["reconstruct", "--checkpoint", str(lift_checkpoint), "--views", *map(str, files),
                  "--cameras", str(tmp_path / "cameras.json"), "--out", str(out)]) == 2
     assert "has no camera for photo1.png" in capsys.readouterr().err
+    for text, message in (("{", "is not valid JSON"),
+                          ("[1, 2]", "holds a list; expected an object mapping each image's file name to its camera"),
+                          (None, "does not exist")):
+        path = tmp_path / "bad.json"
+        path.unlink(missing_ok=True)
+        if text is not None:
+            path.write_text(text)
+        assert main(["reconstruct", "--checkpoint", str(lift_checkpoint), "--views", *map(str, files),
+                     "--cameras", str(path), "--out", str(out)]) == 2
+        assert message in capsys.readouterr().err
 
 
 def test_the_serve_page_takes_a_cameras_file_for_a_model_that_reads_them(lift_checkpoint, tmp_path):

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from ..contracts.errors import DataError
+from ..contracts.files import read_json
 
 MANIFEST = "manifest.json"
 # Written first by a generation and removed after its manifest: what it says the folder will hold.
@@ -226,17 +227,9 @@ def read_points(root: Path, sid: str) -> np.ndarray:
 
 def read_meta(root: Path, sid: str, required: bool = False) -> dict:
     path = _where(root, sid, META)
-    try:
-        meta = json.loads(path.read_text())
-    except FileNotFoundError as e:
-        if required:
-            raise _missing(path, sid, "a JSON object") from e
+    if not required and not path.exists():
         return {}
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DataError(f"sample {sid}: {path} is not valid JSON ({e}); expected a JSON object") from e
-    if not isinstance(meta, dict):
-        raise DataError(f"sample {sid}: {path} holds a {type(meta).__name__}; expected a JSON object")
-    return meta
+    return read_json(path, missing=f"{path} is missing; expected a JSON object", label=f"sample {sid}: ")
 
 
 def read_sample(root: Path, sid: str, views, load_points: bool = True) -> Sample:
@@ -253,16 +246,8 @@ def read_sample(root: Path, sid: str, views, load_points: bool = True) -> Sample
 
 def read_manifest(root: Path) -> dict:
     path = Path(root) / MANIFEST
-    try:
-        manifest = json.loads(path.read_text())
-    except FileNotFoundError as e:
-        raise DataError(f"{path} is missing: {root} is not a dataset folder (expected manifest.json "
-                        f"and samples/<id>/ as in docs/conventions.md); generate one with `recon data generate`") from e
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DataError(f"{path} is not valid JSON ({e})") from e
-    if not isinstance(manifest, dict):
-        raise DataError(f"{path} holds a {type(manifest).__name__}; expected a JSON object")
-    return manifest
+    return read_json(path, missing=f"{path} is missing: {root} is not a dataset folder (expected manifest.json and "
+                     "samples/<id>/ as in docs/conventions.md); generate one with `recon data generate`")
 
 
 def write_manifest(root: Path, manifest: dict, name: str = MANIFEST) -> None:

@@ -14,6 +14,7 @@ import yaml
 
 from ..config.loader import key_paths
 from ..contracts.errors import DataError
+from ..contracts.files import read_json
 from .report import STANDARD_METRICS
 
 COLUMNS: tuple[tuple[str, str], ...] = (
@@ -37,11 +38,8 @@ def read_report(path: Path) -> dict[str, Any]:
     if not file.is_file():
         hint = f"; evaluate it first with `recon evaluate --run {path}`" if path.is_dir() else ""
         raise DataError(f"{file} does not exist{hint}")
-    try:
-        report = json.loads(file.read_text())
-    except json.JSONDecodeError as e:
-        raise DataError(f"{file} is not valid JSON: {e}") from e
-    if not isinstance(report, dict) or "metrics" not in report:
+    report = read_json(file, what="a recon report")
+    if "metrics" not in report:
         raise DataError(f"{file} is not a recon report (no 'metrics' object)")
     return report
 

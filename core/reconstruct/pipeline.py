@@ -11,7 +11,6 @@ chain and the threshold chosen on validation, so a reconstruction is binarised e
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
@@ -21,6 +20,7 @@ import torch
 
 from ..contracts.cameras import Camera, cameras_tensor
 from ..contracts.errors import CheckpointError, DataError, PipelineError, ShapeError
+from ..contracts.files import read_json
 from ..contracts.geometry import VIEW_NAMES
 from ..contracts.images import normalize
 from ..data import layout
@@ -344,14 +344,8 @@ def views_with_cameras(files: Sequence[Union[str, Path]], cameras_file: Union[st
     """Image files and a cameras.json naming each by its file name or stem (docs/cameras.md): the
     views and their cameras, by file name."""
     path = Path(cameras_file)
-    try:
-        raw = json.loads(path.read_text())
-    except OSError as e:
-        raise DataError(f"cannot read the cameras file {path}: {e.strerror or e}") from e
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DataError(f"{path} is not valid JSON: {e}") from e
-    if not isinstance(raw, dict):
-        raise DataError(f"{path} must map each image's file name to its camera (got a {type(raw).__name__})")
+    raw = read_json(path, what="an object mapping each image's file name to its camera",
+                    missing=f"the cameras file {path} does not exist")
     views = {Path(f).name: Path(f) for f in files}
     cameras = {}
     for name, image in views.items():

@@ -38,7 +38,6 @@ set the lens.
 
 from __future__ import annotations
 
-import json
 import time
 import warnings
 from dataclasses import dataclass
@@ -65,6 +64,7 @@ from recon.core import (
     normalize,
     r2n2_camera,
     read_binvox,
+    read_json,
 )
 
 VIEW_PREFIX = "r2n2"
@@ -129,17 +129,8 @@ class Model:
 
 def read_taxonomy(path: Path) -> list[dict]:
     """Pix2Vox's ``ShapeNet.json``: a list of ``{taxonomy_id, taxonomy_name, train, val, test}``."""
-    try:
-        entries = json.loads(path.read_text())
-    except FileNotFoundError as e:
-        raise DataError(f"taxonomy file {path} is missing; expected Pix2Vox's ShapeNet.json") from e
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DataError(f"taxonomy file {path} is not valid JSON ({e})") from e
-    if not isinstance(entries, list):
-        raise DataError(
-            f"taxonomy file {path} holds a {type(entries).__name__}; expected a list of "
-            "{taxonomy_id, taxonomy_name, train: [ids], val: [ids], test: [ids]}"
-        )
+    entries = read_json(path, list, "a list of {taxonomy_id, taxonomy_name, train: [ids], val: [ids], test: [ids]}",
+                        missing=f"{path} is missing; expected Pix2Vox's ShapeNet.json", label="taxonomy file ")
     for i, entry in enumerate(entries):
         missing = [
             k for k in ("taxonomy_id", "taxonomy_name", *SPLITS) if not isinstance(entry, dict) or k not in entry
