@@ -33,6 +33,43 @@ def test_conv3d_agrees_with_pytorchs_with_its_gradients(batch, layout, out_chann
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
 
 
+
+def _freed_memory_holding_nan() -> None:
+    for n in (1 << 12, 1 << 14, 1 << 16, 1 << 18, 1 << 20):
+        for dtype in (torch.bfloat16, torch.float32):
+            del_me = torch.full((n,), float("nan"), dtype=dtype)
+            del del_me
+
+
+@pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last_3d])
+def test_conv3d_trains_in_float32_where_the_cpus_bfloat16_backward_is_wrong(layout):
+    # oneDNN's bfloat16 weight gradient reads unwritten memory for a stride-1 kernel deeper than a
+    # 2-deep input (torch 2.14.1): with freed memory holding NaN, nn.Conv3d's gradient had NaN in
+    # every try. Recon's Conv3d runs that case in float32: its gradient is float32's, finite.
+    conv = Conv3d(16, 16, 3, padding=1).to(memory_format=layout)
+    x = torch.randn(4, 16, 2, 4, 4).to(memory_format=layout)
+    g = torch.randn(4, 16, 2, 4, 4)
+    expected = torch.autograd.grad((F.conv3d(x, conv.weight, conv.bias, padding=1) * g).sum(), conv.weight)[0]
+    for _ in range(5):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out = conv(x)
+        _freed_memory_holding_nan()
+        got = torch.autograd.grad((out * g).sum(), conv.weight)[0]
+        assert torch.isfinite(got).all(), "NaN in the weight gradient"
+        torch.testing.assert_close(got, expected)
+
+
+@pytest.mark.parametrize("depth, stride, grad, dtype", [
+    (4, 1, True, torch.bfloat16),  # deep enough for the kernel
+    (1, 1, True, torch.bfloat16),  # one deep: oneDNN's gradient is right
+    (2, 2, True, torch.bfloat16),  # strided: right
+    (2, 1, False, torch.bfloat16),  # no backward to go wrong
+])
+def test_conv3d_stays_in_bfloat16_where_its_backward_is_right(depth, stride, grad, dtype):
+    conv = Conv3d(4, 4, 3, stride=stride, padding=1)
+    with torch.set_grad_enabled(grad), torch.autocast("cpu", dtype=torch.bfloat16):
+        assert conv(torch.randn(2, 4, depth, 4, 4)).dtype == dtype
+
 @pytest.mark.parametrize("batch", [1, 3])
 @pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last_3d])
 @pytest.mark.parametrize("bias", [True, False])

@@ -46,11 +46,31 @@ def _one_channel_conv3d(input: torch.Tensor, weight: torch.Tensor, bias) -> torc
     return (out if bias is None else out + bias)[:, None]
 
 
+def _bfloat16_backward_fails(conv: nn.Conv3d, input: torch.Tensor) -> bool:
+    """Whether oneDNN's bfloat16 weight gradient would come out wrong: on the CPU, stride 1 in depth
+    and an input deeper than 1 but shallower than the kernel. It reads memory it never wrote there
+    (torch 2.14.1: NaN in about one step in ten of recon_lift_r2n2_cpu, whose 3D U-Net's deepest
+    level is 2 x 2 x 2, and in every step once freed memory holds NaN); float32 is right."""
+    return (
+        input.device.type == "cpu"
+        and conv.stride[0] == 1
+        and 1 < input.shape[2] < conv.kernel_size[0]
+        and torch.is_grad_enabled()
+        and torch.is_autocast_enabled("cpu")
+        and torch.get_autocast_dtype("cpu") == torch.bfloat16
+    )
+
+
 class Conv3d(nn.Conv3d):
     """``nn.Conv3d`` with faster CPU kernels for what 3D decoders do: a single sample
-    (:func:`conv3d`) and a last layer to one channel (:func:`_one_channel_conv3d`)."""
+    (:func:`conv3d`) and a last layer to one channel (:func:`_one_channel_conv3d`); in float32
+    where the CPU's bfloat16 backward is wrong (:func:`_bfloat16_backward_fails`: such layers are
+    a few voxels deep, so it costs nothing measurable)."""
 
     def _conv_forward(self, input: torch.Tensor, weight: torch.Tensor, bias):
+        if _bfloat16_backward_fails(self, input):
+            with torch.autocast("cpu", enabled=False):
+                return self._conv_forward(input.float(), weight, bias)
         if self.padding_mode != "zeros" or not isinstance(self.padding, tuple):
             return super()._conv_forward(input, weight, bias)
         if self.out_channels == 1 and _is_same_3x3x3(self):
