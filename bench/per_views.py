@@ -10,14 +10,28 @@ lead over that run.
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 from pathlib import Path
+
+from recon.core import ReconError, read_json
 
 
 def per_views(path: Path) -> tuple[str, dict[int, float]]:
+    """A run's name and its IoU by number of views; a run without them exits 2 with why."""
     report = path / "report.json" if path.is_dir() else path
-    data = json.loads(report.read_text())
-    return data.get("pipeline", report.parent.name), {int(k): v["iou"] for k, v in data["per_views"].items()}
+    try:
+        data = read_json(report, what="a run's report.json",
+                         missing=f"{path} has no report: evaluate the run first (`recon evaluate --run {path}`)")
+        return data.get("pipeline", report.parent.name), {int(k): float(v["iou"]) for k, v in data["per_views"].items()}
+    except ReconError as e:
+        refuse(str(e))
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        refuse(f"{report} is not a report of `recon evaluate`: {type(e).__name__} {e}")
+
+
+def refuse(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
 
 
 def main(argv=None) -> int:

@@ -272,3 +272,31 @@ def test_the_generalisation_table_sets_each_kind_beside_the_hull(tmp_path, capsy
         with pytest.raises(SystemExit) as done:
             runpy.run_path(script, run_name="__main__")
         assert done.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_per_views_sets_runs_side_by_side_by_number_of_views(tmp_path, capsys, monkeypatch):
+    import runpy
+
+    def run(folder, ious):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "report.json").write_text(json.dumps({"pipeline": folder, "per_views": {
+            str(k): {"views": [f"v{i}" for i in range(k)], "iou": v} for k, v in ious.items()}}))
+        return str(tmp_path / folder)
+
+    lift, hull = run("lift", {1: 0.5, 2: 0.6, 3: 0.7}), run("hull", {1: 0.3, 3: 0.75})
+    script = str(ROOT / "bench" / "per_views.py")
+    monkeypatch.setattr("sys.argv", [script, lift, hull, "--views", "1,2,3", "--against", hull])
+    with pytest.raises(SystemExit) as done:
+        runpy.run_path(script, run_name="__main__")
+    assert done.value.code == 0
+    assert capsys.readouterr().out.splitlines() == [
+        "| views | lift | hull |", "|---|---|---|", "| 1 | 0.500 (+0.200) | 0.300 (+0.000) |",
+        "| 2 | 0.600 | - |", "| 3 | 0.700 (-0.050) | 0.750 (+0.000) |"]
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "report.json").write_text(json.dumps({"metrics": {"iou": 0.5}}))
+    for bad, message in ((str(tmp_path / "unevaluated"), "has no report: evaluate the run first"),
+                         (str(tmp_path / "old"), "is not a report of `recon evaluate`: KeyError 'per_views'")):
+        monkeypatch.setattr("sys.argv", [script, lift, bad])
+        with pytest.raises(SystemExit) as done:
+            runpy.run_path(script, run_name="__main__")
+        assert done.value.code == 2 and message in capsys.readouterr().err
