@@ -46,7 +46,7 @@ def main() -> None:
         with torch.no_grad():
             out = model(item["images"][None], views)
             cap = model.fuser.bound(FusionOutput(None, None, out.aux), model.resolution)
-            silhouettes = out.aux.get("silhouettes", out.aux["hit"])[0] > 0  # [V, h, w], the cap's maps
+            silhouettes = out.aux["hit"][0] > 0  # [V, h, w], the cap's maps
             # A pixel of the silhouettes' side is the object's if any image pixel inside it is.
             seen = F.adaptive_max_pool2d(item["masks"].float(), silhouettes.shape[-2:]) > 0.5
             at_side = model.fuser.bound(FusionOutput(None, None, {"hit": seen[None].float() - 0.5,

@@ -385,42 +385,6 @@ def test_inside_hull_bounds_the_voxels_by_the_hull_of_the_predicted_silhouettes(
     assert lift_fuser(map_channels=3, fusion=["min"], intervals=True).bound(out, 16) is None
 
 
-def test_hits_at_the_map_keep_a_thin_part_that_the_rays_grid_averages_away():
-    # Silhouettes at 32 px lifted at 16: blobs, and a rod one pixel thick along the grid's x.
-    masks = random_masks(VIEW_NAMES, 32)
-    rod = np.zeros((32, 32, 32), dtype=bool)
-    rod[:, 9, 22] = True
-    masks = {v: masks[v] | ray_intervals(torch.from_numpy(rod), v)[0].numpy() for v in VIEW_NAMES}
-    maps = torch.zeros(1, 5, 3, 32, 32)
-    maps[0, :, 0] = torch.where(as_maps(masks, VIEW_NAMES)[0, :, 0] > 0.5, 20.0, -20.0)
-    fine = lift_fuser(map_channels=3, size=32, fusion=["min"], intervals=True, inside_hull=True, hits="map")
-    out = fine(maps, VIEW_NAMES)
-    torch.testing.assert_close(out.aux["silhouettes"], maps[:, :, 0])
-    # A ray of the 16^3 grid hits where any of the four finer rays it holds does.
-    torch.testing.assert_close(out.aux["hit"], torch.nn.functional.max_pool2d(maps[0, :, 0], 2)[None])
-    hull = visual_hull(masks, 32)
-    assert hull[rod].all()
-    np.testing.assert_array_equal(fine.bound(out, 32)[0].numpy() > 0, hull)
-    # The same maps read at the rays' grid: the rod's pixels average to a logit of 0, and it is lost.
-    coarse = lift_fuser(map_channels=3, size=32, fusion=["min"], intervals=True, inside_hull=True)
-    assert not (coarse.bound(coarse(maps, VIEW_NAMES), 32)[0].numpy() > 0)[rod].any()
-
-
-def test_hits_at_the_map_are_supervised_by_the_targets_own_rays():
-    voxels = ball_grid(32)
-    fuser = lift_fuser(map_channels=3, size=32, intervals=True, hits="map", interval_weight=0.5)
-    maps = torch.randn(1, 5, 3, 32, 32)
-    losses = fuser.auxiliary_losses(fuser(maps, VIEW_NAMES).aux, voxels)
-    expected = sum(
-        torch.nn.functional.binary_cross_entropy_with_logits(maps[:, i, 0], ray_intervals(voxels > 0.5, v)[0].float())
-        for i, v in enumerate(VIEW_NAMES)
-    )
-    torch.testing.assert_close(losses["interval_hit"], 0.5 * expected / 5)
-    with pytest.raises(PipelineError, match="hits sets where the intervals' silhouettes are supervised"):
-        load_pipeline("recon_lift_cpu", ["model.fuser.params.intervals=false", "model.fuser.params.exits=predicted",
-                                         "model.fuser.params.hits=map"])
-
-
 def test_a_model_inside_its_hull_predicts_nothing_outside_it_and_teaches_the_silhouettes():
     spec = load_pipeline(
         "recon_lift_general_cpu",

@@ -185,8 +185,13 @@ def test_a_stored_pipeline_with_a_retired_parameter_loads_at_its_old_default_onl
     raw = yaml.safe_load(stored)
     # As a checkpoint written while the parameters existed stored them: every default spelled out.
     raw["model"]["fuser"]["params"]["interval_resolution"] = None
+    raw["model"]["fuser"]["params"]["hits"] = "rays"
     raw["model"]["decoder"]["params"]["head_input"] = False
     assert dump_pipeline(load_pipeline_dict(raw, "best.pt")) == stored
+    raw["model"]["fuser"]["params"]["hits"] = "map"
+    with pytest.raises(PipelineError, match=r"parameter 'hits' was taken out of recon; this pipeline sets it to 'map'"):
+        load_pipeline_dict(raw, "best.pt")
+    del raw["model"]["fuser"]["params"]["hits"]
     raw["model"]["fuser"]["params"]["interval_resolution"] = 64
     with pytest.raises(
         PipelineError,

@@ -93,12 +93,6 @@ class LiftParams(Params):
         description="intervals: keep the prediction inside the hull of the views' predicted silhouettes (a "
         "voxel's logit is at most its views' lowest hit logit), so the network only carves what they leave",
     )
-    hits: Literal["rays", "map"] = Field(
-        "rays",
-        description="intervals: where each view's hit channel is supervised; rays: at the pixels its rays are "
-        "read at (R'xR' for the five views); map: at the encoder map's own pixels against the target at the "
-        "output's side, the rays' hits its max-pool there and inside_hull's cap lifted from it (thin parts)",
-    )
     interval_weight: float = Field(1.0, ge=0, description="weight of the intervals' loss terms in training")
     sharpness: float = Field(4.0, gt=0, description="slope of the soft interval's edges, per voxel")
 
@@ -108,8 +102,6 @@ class LiftParams(Params):
             raise ValueError("exits sets where the intervals' rays leave the object, and intervals is false")
         if self.inside_hull and not self.intervals:
             raise ValueError("inside_hull carves inside the intervals' predicted silhouettes, and intervals is false")
-        if self.hits != "rays" and not self.intervals:
-            raise ValueError("hits sets where the intervals' silhouettes are supervised, and intervals is false")
         if self.pair_channels is not None and not {"pairs", "variance"} & set(self.fusion):
             raise ValueError("pair_channels sets how pairs and variance compare, and fusion has neither")
         return self
@@ -122,9 +114,10 @@ class LiftFuser(Fuser):
     uses_cameras = True
     Params = LiftParams
     takes = frozenset({"spatial"})
-    # Tried and not kept (docs/experiments.md): carving finer than the lifted grid; pairs of the
-    # views' own images at a finer side; each view's lifted features as channels of its own.
-    retired = {"interval_resolution": None, "pair_source": "features", "pair_resolution": None}
+    # Tried and not kept (docs/experiments.md, docs/generalisation.md): carving finer than the lifted
+    # grid; pairs of the views' own images at a finer side; each view's lifted features as channels
+    # of its own; silhouettes supervised at the encoder map's own side (hits: map).
+    retired = {"interval_resolution": None, "pair_source": "features", "pair_resolution": None, "hits": "rays"}
 
     def __init__(self, params: LiftParams, ctx: BuildContext):
         super().__init__()
@@ -140,7 +133,7 @@ class LiftFuser(Fuser):
             params.interval_weight,
             params.sharpness,
         )
-        self.exits, self.inside_hull, self.hits = params.exits, params.inside_hull, params.hits
+        self.exits, self.inside_hull = params.exits, params.inside_hull
         c = ctx.input.channels
         if self.intervals and c < 3:
             raise PipelineError(
@@ -272,7 +265,7 @@ class LiftFuser(Fuser):
         the minimum). The hit maps learn from the model's loss through it as well as from their own."""
         if not self.inside_hull:
             return None
-        hit, cameras = out.aux.get("silhouettes", out.aux["hit"]), out.aux["cameras"]
+        hit, cameras = out.aux["hit"], out.aux["cameras"]
         hull = None
         for i in range(hit.shape[1]):
             seen = lift_through(hit[:, i, None], cameras[:, i], resolution)[:, 0]
@@ -284,19 +277,13 @@ class LiftFuser(Fuser):
         views): hit logits, entry and exit depths, the depths read as fractions of the predicted
         hull's span along each ray, counted from its ends (the span is a constant there: the
         silhouettes learn from their own loss, not through the hull); with ``exits: opposite``,
-        channel 2 goes unread where a view looks back. With ``hits: map`` also the hit logits at the
-        map's own pixels (``silhouettes``); where the rays are read coarser, their hit is its max-pool
-        (a ray hits if any of the finer rays it holds does)."""
+        channel 2 goes unread where a view looks back."""
         # The table's names where every camera is a view of the table: the exact axis-aligned rays.
         names = [table_view(cameras[:, i]) for i in range(cameras.shape[1])]
         table = tuple(names) if all(names) else None
         head = features[:, :, :3].float()
-        silhouettes = head[:, :, 0]
         if table is not None:
             head = resample_maps(head, self.resolution, self.sampling)
-            if self.hits == "map" and silhouettes.shape[-1] > self.resolution:
-                pooled = F.adaptive_max_pool2d(silhouettes.flatten(0, 1), self.resolution)
-                head = torch.cat([pooled.unflatten(0, silhouettes.shape[:2])[:, :, None], head[:, :, 1:]], dim=2)
         with torch.no_grad():
             _, low, high = hull_rays(head[:, :, 0] > 0, cameras, self.resolution, views=table)
         span = high - low
@@ -310,17 +297,12 @@ class LiftFuser(Fuser):
                  for i, (name, o) in enumerate(zip(table, opposites))],
                 dim=1,
             )
-        maps = {"hit": head[:, :, 0], "near": near, "far": far, "cameras": cameras}
-        if self.hits == "map":
-            maps["silhouettes"] = silhouettes
-        return maps
+        return {"hit": head[:, :, 0], "near": near, "far": far, "cameras": cameras}
 
     def auxiliary_losses(self, aux: dict[str, Any], target: torch.Tensor) -> dict[str, torch.Tensor]:
         """Each view's hit (BCE) and entry and exit depths (L1 in depth fractions, where the ray hits)
         against the target's rays at the lifted resolution, where a voxel is occupied if any of
-        the target's voxels inside it is (so the intervals never carve into the object); with
-        ``hits: map`` the hit at the map's pixels against the rays of the target itself."""
-        fine = aux.get("silhouettes")
+        the target's voxels inside it is (so the intervals never carve into the object)."""
         grids = target.float()
         if grids.shape[-1] != self.resolution:
             grids = F.adaptive_max_pool3d(grids[:, None], self.resolution)[:, 0]
@@ -328,11 +310,7 @@ class LiftFuser(Fuser):
         cameras, v = aux["cameras"], aux["hit"].shape[1]
         for i in range(v):
             hit, near, far = rays_of_grid(grids > 0.5, cameras[:, i], *aux["hit"].shape[-2:])
-            if fine is None:
-                hit_loss = hit_loss + F.binary_cross_entropy_with_logits(aux["hit"][:, i], hit.float())
-            else:
-                seen = rays_of_grid(target > 0.5, cameras[:, i], *fine.shape[-2:])[0]
-                hit_loss = hit_loss + F.binary_cross_entropy_with_logits(fine[:, i], seen.float())
+            hit_loss = hit_loss + F.binary_cross_entropy_with_logits(aux["hit"][:, i], hit.float())
             error = (aux["near"][:, i] - near).abs() + (aux["far"][:, i] - far).abs()
             depth_loss = depth_loss + (error * hit).sum() / hit.sum().clamp(min=1)
         w = self.interval_weight
