@@ -20,14 +20,15 @@ model:
     type: lift
     # variance: photo-consistency in one channel whatever the number of views (pairs need the
     # same views in the same order); no opposite views among perspective cameras.
-    # Lifted at 16^3: the 3D U-Net's last layer predicts each voxel's 8 children, as recon_lift_cpu's
-    # does from 32^3 to 64^3 (lifting at 32^3 made a training step 2x slower).
-    params: {resolution: 16, fusion: [min, max, mean, variance], pair_channels: 3, channels: 16, intervals: true,
-             exits: predicted}
+    # Lifted at the grid's own 32^3 (a training step 2x slower than 16^3 with 8 children a voxel,
+    # for +0.01 to +0.03 IoU at 2 to 8 views), and never outside the hull of the predicted
+    # silhouettes (inside_hull: +0.01 to +0.02 at 3 to 8 views).
+    params: {resolution: 32, fusion: [min, max, mean, variance], pair_channels: 3, channels: 16, intervals: true,
+             exits: predicted, inside_hull: true}
   decoder:
     type: unet3d
     params: {resolution: 32, channels: [8, 16, 32, 64], upsample: shuffle, depth: 2}
 train:
-  epochs: 12  # under an hour on two cores without bfloat16
+  epochs: 12  # 24 minutes on two cores in bfloat16, about 30 in float32
 eval:
   symmetries: false
