@@ -49,8 +49,8 @@ def _one_channel_conv3d(input: torch.Tensor, weight: torch.Tensor, bias) -> torc
 def _bfloat16_backward_fails(conv: nn.Conv3d, input: torch.Tensor) -> bool:
     """Whether oneDNN's bfloat16 weight gradient would come out wrong: on the CPU, stride 1 in depth
     and an input deeper than 1 but shallower than the kernel. It reads memory it never wrote there
-    (torch 2.14.1: NaN in about one step in ten of recon_lift_r2n2_cpu, whose 3D U-Net's deepest
-    level is 2 x 2 x 2, and in every step once freed memory holds NaN); float32 is right."""
+    (torch 2.14.1: NaN in one or two tries in ten of a training step of a 3D U-Net whose deepest
+    level is 2 x 2 x 2, and in every try once freed memory holds NaN); float32 is right."""
     return (
         input.device.type == "cpu"
         and conv.stride[0] == 1

@@ -21,7 +21,7 @@ model:
     # variance: photo-consistency in one channel whatever the number of views (pairs need the
     # same views in the same order); no opposite views among perspective cameras.
     # Lifted at the grid's own 32^3 (a training step 2x slower than 16^3 with 8 children a voxel,
-    # for +0.01 to +0.03 IoU at 2 to 8 views), and never outside the hull of the predicted
+    # for +0.01 to +0.02 IoU at 2 to 8 views), and never outside the hull of the predicted
     # silhouettes (inside_hull: +0.01 to +0.02 at 3 to 8 views).
     params: {resolution: 32, fusion: [min, max, mean, variance], pair_channels: 3, channels: 16, intervals: true,
              exits: predicted, inside_hull: true}
