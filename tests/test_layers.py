@@ -33,12 +33,10 @@ def test_conv3d_agrees_with_pytorchs_with_its_gradients(batch, layout, out_chann
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
 
 
-
 def _freed_memory_holding_nan() -> None:
     for n in (1 << 12, 1 << 14, 1 << 16, 1 << 18, 1 << 20):
         for dtype in (torch.bfloat16, torch.float32):
-            del_me = torch.full((n,), float("nan"), dtype=dtype)
-            del del_me
+            torch.full((n,), float("nan"), dtype=dtype)  # freed at once, its NaN left for the next to take
 
 
 @pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last_3d])
@@ -59,16 +57,17 @@ def test_conv3d_trains_in_float32_where_the_cpus_bfloat16_backward_is_wrong(layo
         torch.testing.assert_close(got, expected)
 
 
-@pytest.mark.parametrize("depth, stride, grad, dtype", [
-    (4, 1, True, torch.bfloat16),  # deep enough for the kernel
-    (1, 1, True, torch.bfloat16),  # one deep: oneDNN's gradient is right
-    (2, 2, True, torch.bfloat16),  # strided: right
-    (2, 1, False, torch.bfloat16),  # no backward to go wrong
+@pytest.mark.parametrize("depth, stride, grad", [
+    (4, 1, True),  # deep enough for the kernel
+    (1, 1, True),  # one deep: oneDNN's gradient is right
+    (2, 2, True),  # strided: right
+    (2, 1, False),  # no backward to go wrong
 ])
-def test_conv3d_stays_in_bfloat16_where_its_backward_is_right(depth, stride, grad, dtype):
+def test_conv3d_stays_in_bfloat16_where_its_backward_is_right(depth, stride, grad):
     conv = Conv3d(4, 4, 3, stride=stride, padding=1)
     with torch.set_grad_enabled(grad), torch.autocast("cpu", dtype=torch.bfloat16):
-        assert conv(torch.randn(2, 4, depth, 4, 4)).dtype == dtype
+        assert conv(torch.randn(2, 4, depth, 4, 4)).dtype == torch.bfloat16
+
 
 @pytest.mark.parametrize("batch", [1, 3])
 @pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last_3d])
