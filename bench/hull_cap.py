@@ -1,10 +1,14 @@
 """Where an ``inside_hull`` model loses to the hull: per kind of a dataset's test split, the share of the true
 voxels inside the model's cap (the hull of its predicted silhouettes), inside the hull of the true masks at the
 side the silhouettes are predicted at (what that side alone would cost) and inside the true masks' hull; the
-predicted silhouettes' recall and precision per view against the true masks at their side; and the IoU of the
-model, of its cap and of the true hull (one pass, no turns, threshold 0.5).
+predicted silhouettes' recall and precision per view against the true masks at their side; the model's recall and
+precision; and the IoU of the model, of its cap, of the true masks' hull at the silhouettes' side and of the true
+hull (one pass, no turns, threshold 0.5).
 
-    python bench/hull_cap.py RUN DATASET [--every N]
+    python bench/hull_cap.py RUN DATASET [--every N] [--misses N]
+
+``--misses`` measures the cap (and the model under it) as if the run's fuser forgave that many views'
+silhouettes (``hull_misses``) instead of the number it was trained with.
 """
 
 from __future__ import annotations
@@ -32,11 +36,17 @@ def main() -> None:
     parser.add_argument("run", type=Path, help="a run folder of a pipeline whose lift fuser has inside_hull")
     parser.add_argument("dataset", type=Path, help="a dataset of the conventions' five views (its test split)")
     parser.add_argument("--every", type=int, default=1, help="take every N-th sample")
+    parser.add_argument("--misses", type=int, help="the cap's hull_misses at this evaluation (default: the run's)")
     args = parser.parse_args()
     spec, model, _ = load_model(args.run / "checkpoints" / "best.pt")
     if not getattr(model.fuser, "inside_hull", False):
         print(f"error: {args.run}'s fuser does not keep its prediction inside a hull (inside_hull)", file=sys.stderr)
         sys.exit(2)
+    if args.misses is not None:
+        if args.misses < 0:
+            print(f"error: --misses must be 0 or more, got {args.misses}", file=sys.stderr)
+            sys.exit(2)
+        model.fuser.hull_misses = args.misses
     model.eval()
     views = tuple(spec.data.views)
     data = MultiViewDataset(args.dataset, "test", views=views, image_size=spec.data.image_size)
@@ -60,10 +70,12 @@ def main() -> None:
              (hull & truth).sum() / truth.sum(),
              float((both / seen.sum(dim=(1, 2)).clamp(min=1)).mean()),
              float((both / silhouettes.sum(dim=(1, 2)).clamp(min=1)).mean()),
-             iou(predicted, truth), iou(cap, truth), iou(hull, truth)))
+             (predicted & truth).sum() / truth.sum(), (predicted & truth).sum() / max(predicted.sum(), 1),
+             iou(predicted, truth), iou(cap, truth), iou(at_side, truth), iou(hull, truth)))
     print("| kind | samples | truth inside the cap | inside the true hull at the silhouettes' side | inside the true "
-          "hull | silhouettes' recall | precision | IoU model | IoU cap | IoU true hull |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "hull | silhouettes' recall | precision | model's recall | precision | IoU model | IoU cap | IoU true hull at "
+          "the silhouettes' side | IoU true hull |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for kind, r in sorted(rows.items()):
         print(f"| {kind} | {len(r)} | " + " | ".join(f"{m:.3f}" for m in np.mean(r, axis=0)) + " |")
 

@@ -385,6 +385,26 @@ def test_inside_hull_bounds_the_voxels_by_the_hull_of_the_predicted_silhouettes(
     assert lift_fuser(map_channels=3, fusion=["min"], intervals=True).bound(out, 16) is None
 
 
+def test_hull_misses_keeps_the_voxels_that_all_but_n_silhouettes_hold():
+    fuser = lift_fuser(map_channels=3, fusion=["min"], intervals=True, inside_hull=True, hull_misses=1)
+    masks = random_masks(VIEW_NAMES, 16)
+    maps = true_ray_maps(ball_grid(16), VIEW_NAMES)
+    maps[0, :, 0] = torch.where(as_maps(masks, VIEW_NAMES)[0, :, 0] > 0.5, 20.0, -20.0)
+    out = fuser(maps, VIEW_NAMES)
+    holding = sum(extrude(masks[v], v).astype(int) for v in VIEW_NAMES)  # views holding each voxel
+    kept = fuser.bound(out, 16)[0].numpy() > 0
+    np.testing.assert_array_equal(kept, holding >= len(VIEW_NAMES) - 1)
+    assert (kept & ~visual_hull(masks, 16)).any()  # some voxel one silhouette carves is forgiven
+    # Never every view forgiven: with two misses asked of two views, one view's silhouette still bounds.
+    two = ("front", "top")
+    fuser.hull_misses = 2
+    kept = fuser.bound(fuser(maps[:, [VIEW_NAMES.index(v) for v in two]], two), 16)[0].numpy() > 0
+    holding = sum(extrude(masks[v], v).astype(int) for v in two)
+    np.testing.assert_array_equal(kept, holding >= 1)
+    with pytest.raises(PipelineError, match="hull_misses sets which voxels inside_hull keeps, and inside_hull is"):
+        load_pipeline("recon_lift_cpu", ["model.fuser.params.hull_misses=1"])
+
+
 def test_a_model_inside_its_hull_predicts_nothing_outside_it_and_teaches_the_silhouettes():
     spec = load_pipeline(
         "recon_lift_general_cpu",

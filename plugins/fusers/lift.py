@@ -93,6 +93,13 @@ class LiftParams(Params):
         description="intervals: keep the prediction inside the hull of the views' predicted silhouettes (a "
         "voxel's logit is at most its views' lowest hit logit), so the network only carves what they leave",
     )
+    hull_misses: int = Field(
+        0,
+        ge=0,
+        description="inside_hull: a voxel stays inside the cap where all but N of its views' silhouettes hold "
+        "it (the cap is its views' (N+1)-th lowest hit logit; with V views at most V-1 are forgiven), so a "
+        "thin part that one silhouette misses is left for the 3D network to judge",
+    )
     interval_weight: float = Field(1.0, ge=0, description="weight of the intervals' loss terms in training")
     sharpness: float = Field(4.0, gt=0, description="slope of the soft interval's edges, per voxel")
 
@@ -102,6 +109,8 @@ class LiftParams(Params):
             raise ValueError("exits sets where the intervals' rays leave the object, and intervals is false")
         if self.inside_hull and not self.intervals:
             raise ValueError("inside_hull carves inside the intervals' predicted silhouettes, and intervals is false")
+        if self.hull_misses and not self.inside_hull:
+            raise ValueError("hull_misses sets which voxels inside_hull keeps, and inside_hull is false")
         if self.pair_channels is not None and not {"pairs", "variance"} & set(self.fusion):
             raise ValueError("pair_channels sets how pairs and variance compare, and fusion has neither")
         return self
@@ -133,7 +142,7 @@ class LiftFuser(Fuser):
             params.interval_weight,
             params.sharpness,
         )
-        self.exits, self.inside_hull = params.exits, params.inside_hull
+        self.exits, self.inside_hull, self.hull_misses = params.exits, params.inside_hull, params.hull_misses
         c = ctx.input.channels
         if self.intervals and c < 3:
             raise PipelineError(
@@ -262,14 +271,18 @@ class LiftFuser(Fuser):
     def bound(self, out: FusionOutput, resolution: int) -> Optional[torch.Tensor]:
         """With ``inside_hull``, the hull of the views' predicted silhouettes at the output's side, as
         logits: per voxel the lowest of its views' hit logits (a sigmoid's minimum is the sigmoid of
-        the minimum). The hit maps learn from the model's loss through it as well as from their own."""
+        the minimum), or with ``hull_misses: N`` the (N+1)-th lowest. The hit maps learn from the
+        model's loss through it as well as from their own."""
         if not self.inside_hull:
             return None
         hit, cameras = out.aux["hit"], out.aux["cameras"]
-        hull = None
-        for i in range(hit.shape[1]):
-            seen = lift_through(hit[:, i, None], cameras[:, i], resolution)[:, 0]
-            hull = seen if hull is None else torch.minimum(hull, seen)
+        seen = [lift_through(hit[:, i, None], cameras[:, i], resolution)[:, 0] for i in range(hit.shape[1])]
+        forgiven = min(self.hull_misses, len(seen) - 1)
+        if forgiven:
+            return torch.stack(seen, dim=1).kthvalue(forgiven + 1, dim=1).values
+        hull = seen[0]
+        for view in seen[1:]:
+            hull = torch.minimum(hull, view)
         return hull
 
     def ray_maps(self, features: torch.Tensor, cameras: torch.Tensor) -> dict[str, Any]:
