@@ -7,23 +7,17 @@ report and per kind, the model's IoU beside the hull's and the lead, and the low
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 
-
-def refuse(message: str) -> None:
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
+from recon.core import ReconError, read_json
 
 
 def rows(path: Path) -> list[tuple[str, str, float, float]]:
-    try:
-        report = json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        refuse(f"{path} is not a report: {e}")
+    """A report's whole-set row and per-kind rows (set, kind, model, hull); raises ReconError saying
+    what the file lacks."""
+    report = read_json(path, what="a report of `recon evaluate --against-hull`")
     if "hull" not in report:
-        refuse(f"{path} has no hull beside the model: evaluate with --against-hull")
+        raise ReconError(f"{path} has no hull beside the model: evaluate with --against-hull")
     name, hull = path.parent.name, report["hull"]
     try:
         # A dataset without kinds (a user's folder) has no per-kind rows: its report gives the whole set only.
@@ -31,7 +25,7 @@ def rows(path: Path) -> list[tuple[str, str, float, float]]:
             (name, kind, float(k["model"]), float(k["hull"])) for kind, k in sorted(hull.get("per_kind", {}).items())
         ]
     except (KeyError, TypeError, ValueError, AttributeError) as e:
-        refuse(f"{path} is not a report of `recon evaluate --against-hull`: {type(e).__name__} {e}")
+        raise ReconError(f"{path} is not a report of `recon evaluate --against-hull`: {type(e).__name__} {e}") from e
 
 
 def main() -> None:
@@ -40,7 +34,10 @@ def main() -> None:
     args = parser.parse_args()
     print("| set | kind | model | hull | lead |\n|---|---|---|---|---|")
     for path in args.reports:
-        table = rows(path)
+        try:
+            table = rows(path)
+        except ReconError as e:
+            parser.error(str(e))  # exits 2
         for name, kind, model, hull in table:
             print(f"| {name} | {kind} | {model:.3f} | {hull:.3f} | {model - hull:+.3f} |")
         if len(table) > 1:

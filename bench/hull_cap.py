@@ -73,8 +73,8 @@ def main() -> None:
              (predicted & truth).sum() / truth.sum(), (predicted & truth).sum() / max(predicted.sum(), 1),
              iou(predicted, truth), iou(cap, truth), iou(at_side, truth), iou(hull, truth)))
     print("| kind | samples | truth inside the cap | inside the true hull at the silhouettes' side | inside the true "
-          "hull | silhouettes' recall | precision | model's recall | precision | IoU model | IoU cap | IoU true hull at "
-          "the silhouettes' side | IoU true hull |")
+          "hull | silhouettes' recall | precision | model's recall | precision | IoU model | IoU cap | IoU true hull "
+          "at the silhouettes' side | IoU true hull |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for kind, r in sorted(rows.items()):
         print(f"| {kind} | {len(r)} | " + " | ".join(f"{m:.3f}" for m in np.mean(r, axis=0)) + " |")

@@ -10,28 +10,20 @@ lead over that run.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from recon.core import ReconError, read_json
 
 
 def per_views(path: Path) -> tuple[str, dict[int, float]]:
-    """A run's name and its IoU by number of views; a run without them exits 2 with why."""
+    """A run's name and its IoU by number of views; a run without them raises ReconError saying why."""
     report = path / "report.json" if path.is_dir() else path
     try:
         data = read_json(report, what="a run's report.json",
                          missing=f"{path} has no report: evaluate the run first (`recon evaluate --run {path}`)")
         return data.get("pipeline", report.parent.name), {int(k): float(v["iou"]) for k, v in data["per_views"].items()}
-    except ReconError as e:
-        refuse(str(e))
     except (KeyError, TypeError, ValueError, AttributeError) as e:
-        refuse(f"{report} is not a report of `recon evaluate`: {type(e).__name__} {e}")
-
-
-def refuse(message: str) -> None:
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
+        raise ReconError(f"{report} is not a report of `recon evaluate`: {type(e).__name__} {e}") from e
 
 
 def main(argv=None) -> int:
@@ -40,8 +32,11 @@ def main(argv=None) -> int:
     parser.add_argument("--views", default=None, help="the view counts to show, e.g. 1,2,3,5,8 (default: all)")
     parser.add_argument("--against", type=Path, help="a run whose IoU each other run's is set against")
     args = parser.parse_args(argv)
-    columns = [per_views(p) for p in args.runs]
-    base = per_views(args.against)[1] if args.against else None
+    try:
+        columns = [per_views(p) for p in args.runs]
+        base = per_views(args.against)[1] if args.against else None
+    except ReconError as e:
+        parser.error(str(e))  # exits 2
     counts = sorted(set().union(*(ious for _, ious in columns)))
     if args.views:
         counts = [int(k) for k in args.views.split(",")]

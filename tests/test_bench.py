@@ -267,7 +267,8 @@ def test_the_generalisation_table_sets_each_kind_beside_the_hull(tmp_path, capsy
     (tmp_path / "own" / "report.json").write_text(json.dumps({"dataset": "D", "metrics": {"iou": 0.8}}))
     for bad, message in ((paths[0], "has no hull beside the model: evaluate with --against-hull"),
                          (paths[1], "is not a report of `recon evaluate --against-hull`: KeyError 'iou'"),
-                         (str(tmp_path / "absent.json"), "is not a report")):
+                         (str(tmp_path / "absent.json"),
+                          "does not exist; expected a report of `recon evaluate --against-hull`")):
         monkeypatch.setattr("sys.argv", [script, bad])
         with pytest.raises(SystemExit) as done:
             runpy.run_path(script, run_name="__main__")
