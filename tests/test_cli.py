@@ -5,15 +5,17 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
 
 import recon.core
 from recon.core import get_registry
-from recon.core.cli import CLOSED_PIPE, build_parser, main
+from recon.core.cli import CLOSED_PIPE, TERMINATED, build_parser, main
 from recon.core.contracts.errors import CheckpointError
 from recon.core.engine import train as engine
 
@@ -222,3 +224,21 @@ def test_the_top_of_the_package_gives_the_user_facing_names():
     assert recon.__version__ == recon.core.__version__
     with pytest.raises(AttributeError, match="has no attribute 'MultiViewDataset'"):
         recon.MultiViewDataset  # a plugin's name stays in recon.core only
+
+
+def test_a_stop_request_ends_a_training_run_as_ctrl_c_does(tmp_path, tiny_data):
+    # SIGTERM is what `kill`, `timeout` and batch schedulers send: the run saves and says how to resume.
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    run = tmp_path / "run"
+    settings = [arg for setting in [*TINY, "train.epochs=1000"] for arg in ("--set", setting)]
+    proc = subprocess.Popen([sys.executable, "-m", "recon.core.cli", "train", "enhanced_pix2vox_cpu", "--data",
+                             str(tiny_data), "--out", str(run), *settings],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    deadline = time.monotonic() + 300
+    while not (run / "checkpoints" / "last.pt").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    out, err = (stream.decode() for stream in proc.communicate(timeout=300))
+    assert proc.returncode == TERMINATED, err
+    assert "interrupted: saved" in out + err and f"Resume with: recon train --resume {run}" in out + err
+    assert "stopped (SIGTERM)" in err

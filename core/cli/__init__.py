@@ -11,8 +11,11 @@ import argparse
 import errno
 import importlib
 import os
+import signal
 import sys
-from typing import Optional, Sequence
+import threading
+from contextlib import contextmanager
+from typing import Iterator, Optional, Sequence
 
 from rich.markup import escape
 from rich_argparse import RichHelpFormatter
@@ -28,8 +31,9 @@ COMMAND_MODULES: tuple[str, ...] = (
     "recon.core.cli.compare", "recon.core.cli.reconstruct", "recon.core.cli.serve", "recon.core.cli.bench",
 )
 
-# 128 + SIGPIPE: what a shell reports for a program that a closed pipe ended.
-CLOSED_PIPE = 141
+# 128 + the signal: what a shell reports for a program that a closed pipe (SIGPIPE), Ctrl-C (SIGINT) or
+# a stop request (SIGTERM) ended.
+CLOSED_PIPE, INTERRUPTED, TERMINATED = 141, 130, 143
 
 
 class HelpFormatter(RichHelpFormatter):
@@ -89,10 +93,41 @@ def _output_closed() -> int:
     return CLOSED_PIPE
 
 
+class _Stop:
+    """Whether a SIGTERM arrived while a command ran."""
+
+    terminated = False
+
+
+@contextmanager
+def _terminate_as_interrupt() -> Iterator[_Stop]:
+    """SIGTERM (`kill`, `timeout`, a batch scheduler's stop) ends a command as Ctrl-C does, so a training
+    run saves its last checkpoint and says how to resume instead of dying mid-epoch without a word."""
+    stop = _Stop()
+    if threading.current_thread() is not threading.main_thread():  # only the main thread may set handlers
+        yield stop
+        return
+
+    def interrupt(signum, frame):
+        stop.terminated = True
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     keep_freed_memory()
+    with _terminate_as_interrupt() as stop:
+        return _run(args, stop)
+
+
+def _run(args: argparse.Namespace, stop: _Stop) -> int:
     try:
         code = int(args.func(args) or 0)
         sys.stdout.flush()  # here, where a closed pipe is caught, not at the interpreter's exit
@@ -110,5 +145,5 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         _print_error(os_error_message(e))
         return 2
     except KeyboardInterrupt:
-        err_console.print("interrupted")
-        return 130
+        err_console.print("stopped (SIGTERM)" if stop.terminated else "interrupted")
+        return TERMINATED if stop.terminated else INTERRUPTED
