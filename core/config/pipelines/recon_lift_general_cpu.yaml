@@ -1,8 +1,8 @@
 # recon_lift_cpu's design taught to carve rather than to know the eight kinds: the eight beside the
 # six procedural families that the held-out set leaves out, drawn in the four mixed looks, and the
-# prediction never outside the hull of its own predicted silhouettes (docs/generalisation.md).
+# prediction never outside what all but one of its predicted silhouettes hold (docs/generalisation.md).
 base: recon_lift_cpu
-description: recon_lift_cpu on the eight kinds and six procedural families in mixed looks, carved inside its predicted hull.
+description: recon_lift_cpu on the eight kinds and six procedural families in mixed looks, carved inside its predicted silhouettes.
 data:
   samples: 1200
   # The eight kinds and procedural-train: drilled_box, cup and rods stay unseen for heldout-families.
@@ -11,6 +11,7 @@ data:
   appearance: mix
 model:
   fuser:
-    # Each voxel's logit at most its views' lowest hit logit: outside the predicted silhouettes'
-    # hull nothing is predicted, so the network learns only what to carve from it.
-    params: {inside_hull: true}
+    # Each voxel's logit at most its views' second-lowest hit logit: outside what four of the five
+    # predicted silhouettes hold nothing is predicted, so the network learns only what to carve from
+    # that; one view's miss of a thin part is the network's to judge, not carved away for good.
+    params: {inside_hull: true, hull_misses: 1}
