@@ -14,7 +14,6 @@ silhouettes (``hull_misses``) instead of the number it was trained with.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -40,12 +39,10 @@ def main() -> None:
     args = parser.parse_args()
     spec, model, _ = load_model(args.run / "checkpoints" / "best.pt")
     if not getattr(model.fuser, "inside_hull", False):
-        print(f"error: {args.run}'s fuser does not keep its prediction inside a hull (inside_hull)", file=sys.stderr)
-        sys.exit(2)
+        parser.error(f"{args.run}'s fuser does not keep its prediction inside a hull (inside_hull)")
     if args.misses is not None:
         if args.misses < 0:
-            print(f"error: --misses must be 0 or more, got {args.misses}", file=sys.stderr)
-            sys.exit(2)
+            parser.error(f"--misses must be 0 or more, got {args.misses}")
         model.fuser.hull_misses = args.misses
     model.eval()
     views = tuple(spec.data.views)
