@@ -15,7 +15,7 @@ import torch
 
 import recon.core
 from recon.core import get_registry
-from recon.core.cli import CLOSED_PIPE, TERMINATED, build_parser, main
+from recon.core.cli import CLOSED_PIPE, INTERRUPTED, TERMINATED, build_parser, main
 from recon.core.contracts.errors import CheckpointError
 from recon.core.engine import train as engine
 
@@ -226,19 +226,28 @@ def test_the_top_of_the_package_gives_the_user_facing_names():
         recon.MultiViewDataset  # a plugin's name stays in recon.core only
 
 
-def test_a_stop_request_ends_a_training_run_as_ctrl_c_does(tmp_path, tiny_data):
-    # SIGTERM is what `kill`, `timeout` and batch schedulers send: the run saves and says how to resume.
+@pytest.mark.parametrize(("workers", "stop", "code", "said"), [
+    (0, signal.SIGTERM, TERMINATED, "stopped (SIGTERM)"), (1, signal.SIGTERM, TERMINATED, "stopped (SIGTERM)"),
+    (1, signal.SIGINT, INTERRUPTED, "interrupted\n"),
+])
+def test_a_stop_request_ends_a_training_run_as_ctrl_c_does(tmp_path, tiny_data, workers, stop, code, said):
+    # SIGTERM is what `kill`, `timeout` and batch schedulers send, the last to every process of the job
+    # (here the whole process group, the data loader's workers too): the run saves and says how to resume.
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
     run = tmp_path / "run"
-    settings = [arg for setting in [*TINY, "train.epochs=1000"] for arg in ("--set", setting)]
+    settings = [arg for setting in [*TINY, "train.epochs=1000", f"data.num_workers={workers}"]
+                for arg in ("--set", setting)]
     proc = subprocess.Popen([sys.executable, "-m", "recon.core.cli", "train", "enhanced_pix2vox_cpu", "--data",
                              str(tiny_data), "--out", str(run), *settings],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, start_new_session=True)
     deadline = time.monotonic() + 300
     while not (run / "checkpoints" / "last.pt").exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.2)
-    proc.send_signal(signal.SIGTERM)
+    time.sleep(0.5)  # into the next epoch, where the workers are loading
+    os.killpg(proc.pid, stop)
     out, err = (stream.decode() for stream in proc.communicate(timeout=300))
-    assert proc.returncode == TERMINATED, err
-    assert "interrupted: saved" in out + err and f"Resume with: recon train --resume {run}" in out + err
-    assert "stopped (SIGTERM)" in err
+    assert proc.returncode == code, err
+    # Saved at the stop, or, stopped inside an optimiser step, with last.pt as it was before that step.
+    assert f"Resume with: recon train --resume {run}" in out + err
+    assert "interrupted: saved" in out + err or "interrupted during an optimiser step" in out + err
+    assert said in err

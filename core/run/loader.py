@@ -3,6 +3,7 @@ resumed run sees the very order the uninterrupted one saw; and batches moved to 
 
 from __future__ import annotations
 
+import signal
 from typing import Any, Iterator
 
 import torch
@@ -51,9 +52,18 @@ def make_loader(dataset: Dataset, batch_size: int, workers: int, *, seed: int = 
             first = start // (batch_size * world)  # the batch of the epoch this loader starts at
             batches = BatchSampler(kw.pop("sampler"), batch_size, drop_last)
             kw["batch_sampler"] = ViewCounts(batches, counts, epoch_generator(seed, epoch), first)
-            return DataLoader(dataset, num_workers=workers, collate_fn=collate_views, pin_memory=pin_memory, **kw)
+            return DataLoader(dataset, num_workers=workers, collate_fn=collate_views, pin_memory=pin_memory,
+                              worker_init_fn=_leave_stops_to_the_main_process, **kw)
     return DataLoader(dataset, batch_size=batch_size, num_workers=workers, collate_fn=collate_views,
-                      drop_last=drop_last, pin_memory=pin_memory, **kw)
+                      drop_last=drop_last, pin_memory=pin_memory, worker_init_fn=_leave_stops_to_the_main_process, **kw)
+
+
+def _leave_stops_to_the_main_process(worker: int) -> None:
+    """Ctrl-C and a scheduler's SIGTERM reach every process of the group. A worker they killed would
+    make the main process fail with torch's "worker is killed" while it saves its interrupted run;
+    ignored here, the main process stops the workers itself (and torch ends them if it dies)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 class ViewCounts(Sampler[list]):
