@@ -42,7 +42,7 @@ def make_loader(dataset: Dataset, batch_size: int, workers: int, *, seed: int = 
                 pin_memory: bool = False) -> DataLoader:
     """``start`` counts samples of the whole (all processes') order; ``pin_memory`` lets the copies
     to a GPU overlap (``to_device`` is non-blocking)."""
-    kw: dict[str, Any] = {}
+    kw: dict[str, Any] = {"worker_init_fn": _leave_stops_to_the_main_process}
     if shuffle:
         kw["sampler"] = EpochOrder(len(dataset), seed, epoch, start, rank, world)
         # Worker seeds (and so the augmentation) come from the same (seed, epoch) generator, one per process.
@@ -52,10 +52,9 @@ def make_loader(dataset: Dataset, batch_size: int, workers: int, *, seed: int = 
             first = start // (batch_size * world)  # the batch of the epoch this loader starts at
             batches = BatchSampler(kw.pop("sampler"), batch_size, drop_last)
             kw["batch_sampler"] = ViewCounts(batches, counts, epoch_generator(seed, epoch), first)
-            return DataLoader(dataset, num_workers=workers, collate_fn=collate_views, pin_memory=pin_memory,
-                              worker_init_fn=_leave_stops_to_the_main_process, **kw)
+            return DataLoader(dataset, num_workers=workers, collate_fn=collate_views, pin_memory=pin_memory, **kw)
     return DataLoader(dataset, batch_size=batch_size, num_workers=workers, collate_fn=collate_views,
-                      drop_last=drop_last, pin_memory=pin_memory, worker_init_fn=_leave_stops_to_the_main_process, **kw)
+                      drop_last=drop_last, pin_memory=pin_memory, **kw)
 
 
 def _leave_stops_to_the_main_process(worker: int) -> None:
