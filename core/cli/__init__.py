@@ -11,11 +11,8 @@ import argparse
 import errno
 import importlib
 import os
-import signal
 import sys
-import threading
-from contextlib import contextmanager
-from typing import Iterator, Optional, Sequence
+from typing import Optional, Sequence
 
 from rich.markup import escape
 from rich_argparse import RichHelpFormatter
@@ -23,6 +20,7 @@ from rich_argparse import RichHelpFormatter
 from ..contracts.errors import ReconError
 from ..registry.registry import recon_version
 from ..run.host_memory import keep_freed_memory
+from ..run.stops import StopRequest, stops_as_interrupts
 from .common import err_console
 
 # Each adds its commands through its own ``register(subparsers)``, in this order.
@@ -93,41 +91,15 @@ def _output_closed() -> int:
     return CLOSED_PIPE
 
 
-class _Stop:
-    """Whether a SIGTERM arrived while a command ran."""
-
-    terminated = False
-
-
-@contextmanager
-def _terminate_as_interrupt() -> Iterator[_Stop]:
-    """SIGTERM (`kill`, `timeout`, a batch scheduler's stop) ends a command as Ctrl-C does, so a training
-    run saves its last checkpoint and says how to resume instead of dying mid-epoch without a word."""
-    stop = _Stop()
-    if threading.current_thread() is not threading.main_thread():  # only the main thread may set handlers
-        yield stop
-        return
-
-    def interrupt(signum, frame):
-        stop.terminated = True
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield stop
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     keep_freed_memory()
-    with _terminate_as_interrupt() as stop:
+    with stops_as_interrupts() as stop:
         return _run(args, stop)
 
 
-def _run(args: argparse.Namespace, stop: _Stop) -> int:
+def _run(args: argparse.Namespace, stop: StopRequest) -> int:
     try:
         code = int(args.func(args) or 0)
         sys.stdout.flush()  # here, where a closed pipe is caught, not at the interpreter's exit

@@ -54,6 +54,7 @@ from ..run.device import (
 from ..run.loader import make_loader, to_device
 from ..run.predict import forward, predict
 from ..run.run_folder import RunFolder
+from ..run.stops import raise_if_stopped
 from . import distributed
 from .average import WeightAverage
 from .progress import TrainingDisplay
@@ -294,6 +295,7 @@ class Trainer:
                     stopped = "early stopping"
                     self.display.print(f"early stopping: no better val IoU for {self.since_best} epochs")
                     break
+                raise_if_stopped()
                 self._epoch()
         except KeyboardInterrupt as e:
             self.display.close()
@@ -371,6 +373,7 @@ class Trainer:
         self.model.train()
         batches = iter(loader)
         for window in range(self.step, windows):
+            raise_if_stopped()
             first = window * t.accumulation_steps
             size = min(t.accumulation_steps, n_batches - first)
             for i in range(size):
@@ -382,7 +385,8 @@ class Trainer:
             self._boundary, self._consistent = self._mark(), True
             self.display.step(self.step, self.sums.loss / self.sums.batches, self.sums.samples)
             self._notify("step")
-        del batches, loader
+        del batches, loader  # the workers end here, where a stop's interrupt can be lost
+        raise_if_stopped()
         train_seconds = time.perf_counter() - start
 
         val = self._validate()

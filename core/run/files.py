@@ -13,6 +13,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, BinaryIO, Callable, Iterator
 
+from .stops import stops_deferred
+
 
 def json_safe(x: Any) -> Any:
     """JSON has no NaN or infinity: non-finite floats become null, in nested dicts and lists too."""
@@ -44,11 +46,12 @@ def naming(path: Path) -> Iterator[None]:
 
 def write_atomically(path: Path, write: Callable[[BinaryIO], None]) -> None:
     """``write(file)`` into ``path``'s temporary file, then the rename: ``path`` is the old file or
-    the new one, never a part. The temporary file does not outlive a failure that Python sees."""
+    the new one, never a part. The temporary file does not outlive a failure that Python sees; a stop
+    request waits for the write to end."""
     path = Path(path)
     tmp = temporary(path)
     try:
-        with naming(path):
+        with naming(path), stops_deferred():
             with open(tmp, "wb") as f:
                 write(f)
                 f.flush()

@@ -3,13 +3,13 @@ resumed run sees the very order the uninterrupted one saw; and batches moved to 
 
 from __future__ import annotations
 
-import signal
 from typing import Any, Iterator
 
 import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, Sampler
 
 from ..data.dataset import collate_views
+from .stops import ignore_stops, stops_deferred
 
 
 def epoch_generator(seed: int, epoch: int, rank: int = 0) -> torch.Generator:
@@ -52,17 +52,28 @@ def make_loader(dataset: Dataset, batch_size: int, workers: int, *, seed: int = 
             first = start // (batch_size * world)  # the batch of the epoch this loader starts at
             batches = BatchSampler(kw.pop("sampler"), batch_size, drop_last)
             kw["batch_sampler"] = ViewCounts(batches, counts, epoch_generator(seed, epoch), first)
-            return DataLoader(dataset, num_workers=workers, collate_fn=collate_views, pin_memory=pin_memory, **kw)
-    return DataLoader(dataset, batch_size=batch_size, num_workers=workers, collate_fn=collate_views,
+            return _Loader(dataset, num_workers=workers, collate_fn=collate_views, pin_memory=pin_memory, **kw)
+    return _Loader(dataset, batch_size=batch_size, num_workers=workers, collate_fn=collate_views,
                       drop_last=drop_last, pin_memory=pin_memory, **kw)
 
 
+class _Loader(DataLoader):
+    """Its workers leave Ctrl-C and SIGTERM to the main process, which stops them itself (and torch
+    ends them if it dies), from the moment they start; they start and end with a stop deferred, as
+    Python would drop its interrupt in the fork hooks and the finaliser that do that."""
+
+    def __iter__(self) -> Iterator:
+        with stops_deferred():
+            batches = super().__iter__()
+        try:
+            yield from batches
+        finally:  # often in the finaliser of this generator
+            with stops_deferred(raise_after=False):
+                del batches
+
+
 def _leave_stops_to_the_main_process(worker: int) -> None:
-    """Ctrl-C and a scheduler's SIGTERM reach every process of the group. A worker they killed would
-    make the main process fail with torch's "worker is killed" while it saves its interrupted run;
-    ignored here, the main process stops the workers itself (and torch ends them if it dies)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    ignore_stops()
 
 
 class ViewCounts(Sampler[list]):

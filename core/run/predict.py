@@ -15,6 +15,7 @@ from ..contracts.geometry import ViewError, view_symmetries
 from ..model.reconstructor import ReconOutput
 from .device import Precision
 from .loader import to_device
+from .stops import raise_if_stopped
 
 
 def forward(model: torch.nn.Module, batch: dict, precision: Precision) -> ReconOutput:
@@ -43,6 +44,7 @@ def predict(
     """
     model.eval()
     for batch in loader:
+        raise_if_stopped()
         batch = to_device(batch, precision.device)
         if views is not None:
             batch = select_views(batch, views)
