@@ -54,7 +54,7 @@ def make_loader(dataset: Dataset, batch_size: int, workers: int, *, seed: int = 
             kw["batch_sampler"] = ViewCounts(batches, counts, epoch_generator(seed, epoch), first)
             return _Loader(dataset, num_workers=workers, collate_fn=collate_views, pin_memory=pin_memory, **kw)
     return _Loader(dataset, batch_size=batch_size, num_workers=workers, collate_fn=collate_views,
-                      drop_last=drop_last, pin_memory=pin_memory, **kw)
+                   drop_last=drop_last, pin_memory=pin_memory, **kw)
 
 
 class _Loader(DataLoader):
