@@ -301,3 +301,38 @@ def test_per_views_sets_runs_side_by_side_by_number_of_views(tmp_path, capsys, m
         with pytest.raises(SystemExit) as done:
             runpy.run_path(script, run_name="__main__")
         assert done.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_with_hull_misses_copies_a_runs_weights_under_another_cap(tmp_path, capsys, monkeypatch):
+    import runpy
+
+    from recon.core.run.checkpoint import load_model, save_checkpoint
+
+    def run(name, pipeline):
+        spec = load_pipeline(pipeline)
+        model = build_model(spec)
+        save_checkpoint(tmp_path / name / "checkpoints" / "best.pt", spec=spec, model=model, threshold=0.3)
+        return str(tmp_path / name), model
+
+    lift, model = run("lift", "recon_lift_r2n2_cpu")
+    script = str(ROOT / "bench" / "with_hull_misses.py")
+
+    def call(*args):
+        monkeypatch.setattr("sys.argv", [script, *args])
+        with pytest.raises(SystemExit) as done:
+            runpy.run_path(script, run_name="__main__")
+        return done.value.code, capsys.readouterr()
+
+    assert call(lift, "2", str(tmp_path / "wide"))[0] == 0
+    spec, copy, payload = load_model(tmp_path / "wide" / "checkpoints" / "best.pt")
+    assert (copy.fuser.hull_misses, spec.model.fuser.params["hull_misses"], payload["threshold"]) == (2, 2, 0.3)
+    for name, value in model.state_dict().items():
+        assert torch.equal(value, copy.state_dict()[name]), name
+    assert load_model(tmp_path / "lift" / "checkpoints" / "best.pt")[1].fuser.hull_misses == 0  # left as it was
+    p2v = run("p2v", "enhanced_pix2vox_cpu")[0]
+    for args, message in (((lift, "1", str(tmp_path / "wide")), "best.pt exists: give a new OUT"),
+                          ((lift, "-1", str(tmp_path / "bad")), "hull_misses: Input should be greater than or equal"),
+                          ((p2v, "1", str(tmp_path / "bad")), "fuser is not lift with inside_hull")):
+        code, out = call(*args)
+        assert code == 2 and message in out.err
+    assert not (tmp_path / "bad").exists()
