@@ -69,6 +69,18 @@ def test_a_stop_inside_a_deferred_block_waits_for_its_end(raise_after):
             raise_if_stopped()
 
 
+def test_a_stop_inside_a_failing_deferred_block_is_left_to_the_next_check():
+    with stops_as_interrupts():
+        with pytest.raises(OSError, match="disk full"):
+            with stops_deferred():
+                signal.raise_signal(signal.SIGTERM)
+                raise OSError("disk full")
+        with stops_deferred():  # a later write (the interrupted run's last.pt) is not cut by it
+            pass
+        with pytest.raises(KeyboardInterrupt):
+            raise_if_stopped()
+
+
 def test_a_stop_during_a_file_write_lets_the_whole_file_land(tmp_path):
     path = tmp_path / "last.pt"
 

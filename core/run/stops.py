@@ -83,10 +83,11 @@ def stops_deferred(raise_after: bool = True) -> Iterator[None]:
         # Python runs the handler of a signal the kernel held inside this call: still deferred.
         signal.pthread_sigmask(signal.SIG_SETMASK, held)
         _deferring -= main
-    if main and not _deferring and _running is not None and _running.waiting:
-        _running.waiting = False
-        if raise_after:
-            raise KeyboardInterrupt
+        came = main and not _deferring and _running is not None and _running.waiting
+        if came:  # reset even when the block failed: the stop is remembered for raise_if_stopped
+            _running.waiting = False
+    if came and raise_after:
+        raise KeyboardInterrupt
 
 
 def ignore_stops() -> None:
