@@ -8,11 +8,13 @@ weights, evaluated under a wider or a stricter cap than they were trained with (
 from __future__ import annotations
 
 import argparse
-import shutil
 from pathlib import Path
 
+import torch
+
 from recon.core import ReconError
-from recon.core.run.checkpoint import read_checkpoint, stored_pipeline, update_checkpoint
+from recon.core.run.checkpoint import read_checkpoint, stored_pipeline
+from recon.core.run.files import write_atomically
 
 
 def main(argv=None) -> int:
@@ -34,8 +36,7 @@ def main(argv=None) -> int:
     except ReconError as e:
         parser.error(str(e))  # exits 2
     copy.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(source, copy)
-    update_checkpoint(copy, pipeline=payload["pipeline"])
+    write_atomically(copy, lambda f: torch.save(payload, f))
     print(f"{copy}: {source}'s weights with hull_misses {args.misses}")
     return 0
 

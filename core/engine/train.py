@@ -385,7 +385,7 @@ class Trainer:
             self._boundary, self._consistent = self._mark(), True
             self.display.step(self.step, self.sums.loss / self.sums.batches, self.sums.samples)
             self._notify("step")
-        del batches, loader  # the workers end here, where a stop's interrupt can be lost
+        del batches, loader  # the workers end here: a stop that comes meanwhile waits for the next check
         raise_if_stopped()
         train_seconds = time.perf_counter() - start
 

@@ -42,7 +42,7 @@ def make_loader(dataset: Dataset, batch_size: int, workers: int, *, seed: int = 
                 pin_memory: bool = False) -> DataLoader:
     """``start`` counts samples of the whole (all processes') order; ``pin_memory`` lets the copies
     to a GPU overlap (``to_device`` is non-blocking)."""
-    kw: dict[str, Any] = {"worker_init_fn": _leave_stops_to_the_main_process}
+    kw: dict[str, Any] = {"worker_init_fn": ignore_stops}
     if shuffle:
         kw["sampler"] = EpochOrder(len(dataset), seed, epoch, start, rank, world)
         # Worker seeds (and so the augmentation) come from the same (seed, epoch) generator, one per process.
@@ -70,10 +70,6 @@ class _Loader(DataLoader):
         finally:  # often in the finaliser of this generator
             with stops_deferred(raise_after=False):
                 del batches
-
-
-def _leave_stops_to_the_main_process(worker: int) -> None:
-    ignore_stops()
 
 
 class ViewCounts(Sampler[list]):

@@ -90,10 +90,10 @@ def stops_deferred(raise_after: bool = True) -> Iterator[None]:
         raise KeyboardInterrupt
 
 
-def ignore_stops() -> None:
-    """For a helper process (a data loader's worker): Ctrl-C and a scheduler's SIGTERM reach every
-    process of the group, and one killed by them would make the main process fail with torch's
-    "worker is killed" while it saves its interrupted run. The main process ends its helpers."""
+def ignore_stops(worker: int = 0) -> None:
+    """A data loader's ``worker_init_fn`` (hence ``worker``, unused): Ctrl-C and a scheduler's SIGTERM
+    reach every process of the group, and a worker killed by them would make the main process fail
+    with torch's "worker is killed" while it saves its interrupted run. The main process ends them."""
     for s in STOP_SIGNALS:
         signal.signal(s, signal.SIG_IGN)  # which also drops one that waits
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
