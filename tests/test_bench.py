@@ -336,3 +336,37 @@ def test_with_hull_misses_copies_a_runs_weights_under_another_cap(tmp_path, caps
         code, out = call(*args)
         assert code == 2 and message in out.err
     assert not (tmp_path / "bad").exists()
+
+
+def test_recalibrate_bn_measures_the_statistics_anew_and_keeps_the_weights(tmp_path, capsys, monkeypatch,
+                                                                          tiny_run, tiny_data):
+    import runpy
+
+    from recon.core.run.checkpoint import load_model
+
+    script = str(ROOT / "bench" / "recalibrate_bn.py")
+
+    def call(*args):
+        monkeypatch.setattr("sys.argv", [script, *map(str, args)])
+        with pytest.raises(SystemExit) as done:
+            runpy.run_path(script, run_name="__main__")
+        return done.value.code, capsys.readouterr()
+
+    assert call(tiny_run, tiny_data, 2, tmp_path / "a")[0] == 0
+    assert call(tiny_run, tiny_data, 2, tmp_path / "b")[0] == 0
+    spec, before, _ = load_model(tiny_run / "checkpoints" / "best.pt")
+    _, after, payload = load_model(tmp_path / "a" / "checkpoints" / "best.pt")
+    old, new = before.state_dict(), after.state_dict()
+    again = load_model(tmp_path / "b" / "checkpoints" / "best.pt")[1].state_dict()
+    moved = [k for k in old if k.endswith("running_mean") and not torch.equal(old[k], new[k])]
+    assert moved and all(torch.equal(new[k], again[k]) for k in new)  # new statistics, the same for the same call
+    assert all(torch.equal(old[k], new[k]) for k in dict(before.named_parameters()))
+    assert {int(v) for k, v in new.items() if k.endswith("num_batches_tracked")} == {2}
+    assert payload["threshold"] in spec.eval.sweep and payload["threshold_source"] == "val"
+    assert all(m.momentum == 0.1 for m in after.modules() if isinstance(m, torch.nn.BatchNorm2d))
+    for args, message in (((tiny_run, tiny_data, 1, tmp_path / "a"), "best.pt exists: give a new OUT"),
+                          ((tiny_run, tiny_data, 0, tmp_path / "bad"), "batches must be at least 1"),
+                          ((tiny_run, tmp_path / "none", 1, tmp_path / "bad"), str(tmp_path / "none"))):
+        code, out = call(*args)
+        assert code == 2 and message in out.err, out.err
+    assert not (tmp_path / "bad").exists()
