@@ -10,6 +10,7 @@ last batches it trained on (docs/experiments.md).
 from __future__ import annotations
 
 import argparse
+import itertools
 import random
 from pathlib import Path
 
@@ -39,11 +40,8 @@ def recalibrate(model: torch.nn.Module, batches, count: int, precision) -> int:
         norm.momentum = None  # a cumulative average: every batch counts alike
     model.train()
     taken = 0
-    for batch in batches:
-        if taken == count:
-            break
+    for taken, batch in enumerate(itertools.islice(batches, count), start=1):
         forward(model, batch, precision)
-        taken += 1
     for norm, momentum in zip(norms, momenta):
         norm.momentum = momentum
     return taken
@@ -65,7 +63,9 @@ def main(argv=None) -> int:
     try:
         spec, model, payload = load_model(source)
         # The augmentation of a loader without workers draws from these: the same call, the same statistics.
-        torch.manual_seed(spec.train.seed), np.random.seed(spec.train.seed), random.seed(spec.train.seed)
+        torch.manual_seed(spec.train.seed)
+        np.random.seed(spec.train.seed)
+        random.seed(spec.train.seed)
         train = open_split(spec, args.data, "train", augment=True)
         loader = make_loader(train, spec.train.batch_size, spec.data.num_workers, seed=spec.train.seed,
                              shuffle=True, drop_last=len(train) >= spec.train.batch_size)
