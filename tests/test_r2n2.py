@@ -23,6 +23,7 @@ from recon.core import (
 from recon.core.outputs.binvox import read_binvox, write_binvox
 from recon.core.run.datasets import dataset_root, ensure_dataset, open_split
 from recon.plugins.datasets.r2n2_shapenet import (
+    R2N2Dataset,
     from_conventions,
     loading_rate,
     to_conventions,
@@ -221,15 +222,21 @@ LIFT_TINY = [
 
 
 def test_recon_lift_shapenet_trains_through_the_renderings_cameras_and_evaluates_by_view_count(fixture_root,
-                                                                                               tmp_path):
+                                                                                               tmp_path, monkeypatch):
     from recon.core.engine.train import start
     from recon.core.evaluation.evaluate import evaluate_checkpoint
 
     root, _ = fixture_root
-    spec = load_pipeline("recon_lift_shapenet", [f"data.root={root}", *LIFT_TINY])
+    spec = load_pipeline("recon_lift_shapenet", [f"data.root={root}", *LIFT_TINY, "data.val_views=[1, 3]"])
     trainer = start(spec, ensure_dataset(spec, root, progress=False), tmp_path / "run", quiet=True)
+    read, asked = R2N2Dataset.__getitem__, []
+    monkeypatch.setattr(R2N2Dataset, "__getitem__", lambda self, key: asked.append((self.train, key)) or read(self, key))
     result = trainer.fit()
     assert result.epochs == 1 and np.isfinite(result.best_val_iou)
+    # Both val passes (the epoch's, then the threshold's after post-processing) read each val sample once,
+    # with 1 and 2 of its views: the two samples' shares of [1, 3].
+    val = [key for train, key in asked if not train]
+    assert len(val) == 4 and sorted(val[:2]) == sorted(val[2:]) and sorted(k for _, k in val[:2]) == [1, 2]
     report = evaluate_checkpoint(result.run.best, quiet=True).report
     assert set(report["per_kind"]) == {"cone", "pyramid"} and set(report["per_views"]) == {"1", "2", "3"}
 

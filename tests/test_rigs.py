@@ -17,7 +17,7 @@ from recon.core.data import layout
 from recon.core.data.check import check_dataset
 from recon.core.data.rigs import R2N2_ELEVATION, R2N2_RATIO, sphere_cameras
 from recon.core.run.datasets import open_split
-from recon.core.run.loader import make_loader
+from recon.core.run.loader import SpreadViewCounts, make_loader
 
 SMALL = ["data.image_size=32", "data.resolution=16", "data.samples=8", "data.points=16", "data.num_workers=0",
          "data.split={train: 0.5, val: 0.25, test: 0.25}"]
@@ -144,6 +144,31 @@ def test_each_training_batch_takes_k_views_drawn_again_alike_on_resume(r2n2_rig)
     assert open_split(spec, r2n2_rig, "test").view_counts is None  # evaluation takes all the slots
 
 
+def test_validation_deals_the_served_view_counts_evenly_whatever_the_number_of_processes():
+    whole = SpreadViewCounts(50, 4, (2, 6))
+    items = [item for batch in whole for item in batch]
+    assert sorted(i for i, _ in items) == list(range(50))  # every sample once
+    assert all(len({k for _, k in batch}) == 1 and len(batch) <= 4 for batch in whole)  # one k a batch
+    shares = np.bincount([k for _, k in items], minlength=7)[2:]
+    assert shares.tolist() == [10] * 5
+    ks = [k for _, k in sorted(items)]
+    assert ks != sorted(ks) and ks != [2, 3, 4, 5, 6] * 10  # dealt over a permutation, not in the split's order
+    shards = [item for rank in (0, 1, 2) for batch in SpreadViewCounts(50, 4, (2, 6), rank, 3) for item in batch]
+    assert sorted(shards) == sorted(items)  # a sample takes the same k in any number of processes
+    assert [b for b in SpreadViewCounts(5, 2)] == [[0, 1], [2, 3], [4]]
+    assert [b for b in SpreadViewCounts(5, 2, None, 1, 2)] == [[1, 3]]
+
+
+def test_val_views_reads_each_val_sample_with_its_share_of_the_views(r2n2_rig):
+    spec = rig_spec(r2n2_rig, "{type: r2n2, views: 6}", 3, "data.val_views=[1, 3]")
+    split = open_split(spec, r2n2_rig, "train")
+    taken = {}
+    for batch in make_loader(split, 2, 0, spread=spec.data.val_views):
+        assert batch["images"].shape[1] == batch["cameras"].shape[1] == len(batch["views"])
+        taken.update((sid, len(batch["views"])) for sid in batch["ids"])
+    assert sorted(taken) == sorted(split.ids) and set(taken.values()) <= {1, 2, 3} and len(set(taken.values())) > 1
+
+
 def test_rig_views_must_be_the_rigs_first(tmp_path):
     with pytest.raises(Exception, match="views must be the first of the r2n2 rig's views"):
         load_pipeline("enhanced_pix2vox_cpu", ["data.rig={type: r2n2}", "data.views=[r2n2_03]"])
@@ -151,3 +176,5 @@ def test_rig_views_must_be_the_rigs_first(tmp_path):
         load_pipeline("enhanced_pix2vox_cpu", ["data.rig={type: sphere}"])
     with pytest.raises(Exception, match=r"train_views needs 1 <= low <= high <= 5"):
         load_pipeline("enhanced_pix2vox_cpu", ["data.train_views=[2, 7]"])
+    with pytest.raises(Exception, match=r"val_views needs 1 <= low <= high <= 5 \(the number of views\), got \[0, 2\]"):
+        load_pipeline("enhanced_pix2vox_cpu", ["data.val_views=[0, 2]"])

@@ -111,9 +111,11 @@ def _train(args: argparse.Namespace):
     trainer = _trainer(args)
     d = trainer.display
     where = f"{trainer.dist.world} processes ({trainer.device.type})" if trainer.dist.active else trainer.device
+    spread = trainer.spec.data.val_views
+    taking = "" if spread is None else f" (taking {spread[0]} to {spread[1]} views, in equal shares)"
     d.print(
         f"training '{trainer.spec.name}' on {where}: {len(trainer.train_set)} train, "
-        f"{len(trainer.val_set)} val samples from {trainer.data_root}; run folder {trainer.run.root}"
+        f"{len(trainer.val_set)} val samples{taking} from {trainer.data_root}; run folder {trainer.run.root}"
     )
     try:
         result = trainer.fit()

@@ -203,6 +203,10 @@ class DataSpec(Strict):
         None, description="each training batch takes the first k of its views (drawn at random: view_draw random, "
         "or a source that draws them, as r2n2_shapenet), k uniform in [low, high], so the model serves any k from "
         "low to len(views); none: always len(views)")
+    val_views: Optional[tuple[StrictInt, StrictInt]] = Field(
+        None, description="validation (the kept epoch, the threshold) reads each val sample with its first k views, "
+        "the k's of [low, high] dealt evenly over the split, so the kept model is the best over the view counts it "
+        "serves; none: every sample with all len(views)")
     kinds: list[str] = Field(default_factory=lambda: list(SHAPE_KINDS), description="the shape kinds, dealt to the "
                              "samples in turn (sample i is of kind i mod len(kinds)): names of the eight and of the "
                              "procedural families; 'procedural' stands for all the families, 'procedural-train' for "
@@ -233,11 +237,11 @@ class DataSpec(Strict):
             if list(self.views) != list(names[: len(self.views)]):
                 raise ValueError(f"views must be the first of the {self.rig.type} rig's views "
                                  f"({', '.join(names[:3])}, ...): the slots the model takes")
-        if self.train_views is not None:
-            low, high = self.train_views
-            if not 1 <= low <= high <= len(self.views):
-                raise ValueError(f"train_views needs 1 <= low <= high <= {len(self.views)} (the number of views), "
-                                 f"got {list(self.train_views)}")
+        for name in ("train_views", "val_views"):
+            counts = getattr(self, name)
+            if counts is not None and not 1 <= counts[0] <= counts[1] <= len(self.views):
+                raise ValueError(f"{name} needs 1 <= low <= high <= {len(self.views)} (the number of views), "
+                                 f"got {list(counts)}")
         return self
 
     @field_validator("kinds", mode="before")

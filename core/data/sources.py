@@ -19,7 +19,7 @@ DATASETS_DIR = Path("datasets")
 # Fields that say where, how fast, how augmented or by which source the data is read, not what the
 # synthetic samples hold. ``source`` is among them so that datasets generated before sources were
 # plugins keep their folder name.
-_NOT_CONTENT = {"root", "num_workers", "augment", "source", "view_draw", "train_views"}
+_NOT_CONTENT = {"root", "num_workers", "augment", "source", "view_draw", "train_views", "val_views"}
 
 
 def data_hash(data: DataSpec) -> str:

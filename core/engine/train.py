@@ -491,8 +491,8 @@ class Trainer:
         confusion = {th: np.zeros((2, 2), np.int64) for th in thresholds}
         loss, terms, batches = 0.0, {}, 0
         # Each process validates every world-th sample; the sums below are then all-reduced.
-        shard = torch.utils.data.Subset(self.val_set, range(self.dist.rank, len(self.val_set), self.dist.world))
-        loader = make_loader(shard, e.batch_size, self.spec.data.num_workers)
+        loader = make_loader(self.val_set, e.batch_size, self.spec.data.num_workers, rank=self.dist.rank,
+                             world=self.dist.world, spread=self.spec.data.val_views)
         for batch, probs, out in predict(self.kept, loader, training_precision(self.cfg, self.device)):
             total, parts = self._loss(out, batch["voxels"])
             loss, batches = loss + float(total), batches + 1

@@ -49,18 +49,20 @@ class Evaluation:
     examples: list[Example] = field(default_factory=list)
 
 
-def _loader(spec: PipelineSpec, root: Path, split: str):
-    return make_loader(open_split(spec, root, split), spec.eval.batch_size, spec.data.num_workers)
+def _loader(spec: PipelineSpec, root: Path, split: str, spread: Optional[tuple[int, int]] = None):
+    return make_loader(open_split(spec, root, split), spec.eval.batch_size, spec.data.num_workers, spread=spread)
 
 
 def val_threshold(model: torch.nn.Module, spec: PipelineSpec, root: Path, device: torch.device,
                   chain: Optional[PostprocChain] = None) -> tuple[float, dict[float, float]]:
     """The threshold of ``eval.sweep`` with the best mean IoU on the *validation* split, after
-    the post-processing chain; returns it and the sweep."""
+    the post-processing chain, each sample with as many views as training validates it with
+    (``data.val_views``); returns it and the sweep."""
     chain = chain or build_postproc(spec)
     ious: dict[float, list[np.ndarray]] = {t: [] for t in spec.eval.sweep}
     precision = inference_precision(spec.eval.precision, device)
-    for batch, probs, _ in predict(model, _loader(spec, root, "val"), precision, symmetries=turns(spec) > 1):
+    loader = _loader(spec, root, "val", spec.data.val_views)
+    for batch, probs, _ in predict(model, loader, precision, symmetries=turns(spec) > 1):
         gt = batch["voxels"].cpu().numpy() > 0.5
         for t in ious:
             ious[t].append(iou(chain(probs, t), gt))

@@ -39,10 +39,15 @@ class EpochOrder(Sampler[int]):
 
 def make_loader(dataset: Dataset, batch_size: int, workers: int, *, seed: int = 0, epoch: int = 0,
                 shuffle: bool = False, start: int = 0, drop_last: bool = False, rank: int = 0, world: int = 1,
-                pin_memory: bool = False) -> DataLoader:
+                pin_memory: bool = False, spread: tuple[int, int] | None = None) -> DataLoader:
     """``start`` counts samples of the whole (all processes') order; ``pin_memory`` lets the copies
-    to a GPU overlap (``to_device`` is non-blocking)."""
+    to a GPU overlap (``to_device`` is non-blocking). In order (no ``shuffle``), process ``rank`` of
+    ``world`` reads every world-th sample, each with its first k views where ``spread`` gives a range
+    of k (:class:`SpreadViewCounts`)."""
     kw: dict[str, Any] = {"worker_init_fn": ignore_stops}
+    if not shuffle and (world > 1 or spread is not None):
+        kw["batch_sampler"] = SpreadViewCounts(len(dataset), batch_size, spread, rank, world)
+        return _Loader(dataset, num_workers=workers, collate_fn=collate_views, pin_memory=pin_memory, **kw)
     if shuffle:
         kw["sampler"] = EpochOrder(len(dataset), seed, epoch, start, rank, world)
         # Worker seeds (and so the augmentation) come from the same (seed, epoch) generator, one per process.
@@ -84,6 +89,30 @@ class ViewCounts(Sampler[list]):
     def __iter__(self) -> Iterator[list]:
         for batch, k in zip(self.batches, self.counts):
             yield [(i, k) for i in batch]
+
+    def __len__(self) -> int:
+        return len(self.batches)
+
+
+class SpreadViewCounts(Sampler[list]):
+    """The batches of samples ``rank, rank + world, ...`` of ``n``; with ``counts`` (low, high), items
+    ``(index, k)``, the k's of the range dealt in turn over a fixed permutation of the samples, so each
+    k has the same share of them (and of their kinds) and a sample takes the same k whatever the number
+    of processes. A batch holds one k: its views stack."""
+
+    def __init__(self, n: int, batch_size: int, counts: tuple[int, int] | None = None, rank: int = 0,
+                 world: int = 1):
+        mine = range(rank, n, world)
+        groups: list[list] = [list(mine)]
+        if counts is not None:
+            low, high = counts
+            k = torch.empty(n, dtype=torch.long)
+            k[torch.randperm(n, generator=torch.Generator().manual_seed(0))] = low + torch.arange(n) % (high - low + 1)
+            groups = [[(i, int(k[i])) for i in mine if k[i] == count] for count in range(low, high + 1)]
+        self.batches = [group[s : s + batch_size] for group in groups for s in range(0, len(group), batch_size)]
+
+    def __iter__(self) -> Iterator[list]:
+        return iter(self.batches)
 
     def __len__(self) -> int:
         return len(self.batches)
