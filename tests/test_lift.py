@@ -244,11 +244,26 @@ def test_unet3d_depth_sets_how_far_each_voxel_reads(depth):
     assert read.sum() == side**3 and read[8 - depth : 9 + depth, 8 - depth : 9 + depth, 8 - depth : 9 + depth].all()
 
 
+@pytest.mark.parametrize("group_norm, alone", [(0, False), (2, True)])
+def test_unet3d_group_norm_normalises_each_sample_by_itself_in_training(group_norm, alone):
+    # Batch norm's training output of one sample depends on the others in its batch; group norm's does not.
+    ctx = BuildContext(VIEW_NAMES, 32, 16, FeatureSpec("volume", 3, (8,)))
+    params = {"channels": [4, 8], "upsample": "trilinear", "group_norm": group_norm}
+    dec = build_stage("decoder", {"type": "unet3d", "params": params}, ctx).train()
+    assert any(isinstance(m, torch.nn.GroupNorm) for m in dec.modules()) == alone
+    a, b, c = torch.randn(3, 1, 3, 8, 8, 8).unbind()
+    first = dec(torch.cat([a, b]))[0]
+    assert torch.allclose(first, dec(torch.cat([a, c * 3]))[0], atol=1e-5) == alone
+    assert torch.allclose(dec.eval()(a)[0], first, atol=1e-5) == alone  # evaluation normalises as training did
+
+
 @pytest.mark.parametrize(
     "side, params, match",
     [
         (12, {}, "divided by a power of two"),
         (16, {"channels": [4] * 6}, "divisible by 32"),
+        (16, {"channels": [4, 6], "group_norm": 4}, "group_norm 4 needs channels that divide by it; 6 do not"),
+        (16, {"group_norm": 4, "batch_norm": False}, "group_norm takes batch norm's place"),
     ],
 )
 def test_unet3d_refuses_shapes_it_cannot_serve(side, params, match):

@@ -7,7 +7,7 @@ default) or by trilinear upsampling and convolving at each doubling (``trilinear
 
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import Callable, Literal, Optional
 
 import torch
 from pydantic import Field
@@ -24,17 +24,36 @@ class UNet3dParams(Params):
     head_channels: int = Field(8, ge=1, description="channels of each trilinear doubling")
     depth: int = Field(1, ge=1, le=4, description="3x3x3 convolutions per level, on the way down and up")
     batch_norm: bool = True
+    group_norm: int = Field(0, ge=0, description="in place of batch norm, group norm in this many groups (0: none): "
+                            "statistics of each sample alone, so training and evaluation normalise alike whatever "
+                            "a batch holds (its number of views); every level's channels must divide by it")
 
 
-def _block(cin: int, cout: int, batch_norm: bool, stride: int = 1, depth: int = 1) -> nn.Sequential:
+Norm = Optional[Callable[[int], nn.Module]]
+
+
+def _block(cin: int, cout: int, norm: Norm, stride: int = 1, depth: int = 1) -> nn.Sequential:
     layers: list[nn.Module] = []
     for i in range(depth):
         layers.append(
-            Conv3d(cin if i == 0 else cout, cout, 3, stride=stride if i == 0 else 1, padding=1, bias=not batch_norm)
+            Conv3d(cin if i == 0 else cout, cout, 3, stride=stride if i == 0 else 1, padding=1, bias=norm is None)
         )
-        layers += [nn.BatchNorm3d(cout)] if batch_norm else []
+        layers += [norm(cout)] if norm is not None else []
         layers.append(nn.ReLU(inplace=True))
     return nn.Sequential(*layers)
+
+
+def _norm(params: UNet3dParams, widths: list[int]) -> Norm:
+    groups = params.group_norm
+    if not groups:
+        return nn.BatchNorm3d if params.batch_norm else None
+    if not params.batch_norm:
+        raise PipelineError("decoder 'unet3d': group_norm takes batch norm's place; leave batch_norm true with it")
+    odd = [c for c in widths if c % groups]
+    if odd:
+        raise PipelineError(f"decoder 'unet3d': group_norm {groups} needs channels that divide by it; "
+                            f"{', '.join(map(str, odd))} do not")
+    return lambda channels: nn.GroupNorm(groups, channels)
 
 
 class UNet3dDecoder(Decoder):
@@ -50,7 +69,7 @@ class UNet3dDecoder(Decoder):
         super().__init__()
         self.resolution = params.resolution or ctx.resolution
         d = ctx.input.size[0]
-        ch, bn, depth = params.channels, params.batch_norm, params.depth
+        ch, depth = params.channels, params.depth
         factor = self.resolution // d
         if factor * d != self.resolution or factor & (factor - 1):
             raise PipelineError(
@@ -62,12 +81,14 @@ class UNet3dDecoder(Decoder):
                 f"decoder 'unet3d': {len(ch)} levels need a lifted side divisible by {2 ** (len(ch) - 1)}, got {d}"
             )
         self.factor, self.upsample = factor, params.upsample
+        head = [params.head_channels] if params.upsample == "trilinear" else []
+        norm = _norm(params, ch + head)
         self.down = nn.ModuleList(
-            [_block(ctx.input.channels, ch[0], bn, depth=depth)]
-            + [_block(cin, cout, bn, stride=2, depth=depth) for cin, cout in zip(ch[:-1], ch[1:])]
+            [_block(ctx.input.channels, ch[0], norm, depth=depth)]
+            + [_block(cin, cout, norm, stride=2, depth=depth) for cin, cout in zip(ch[:-1], ch[1:])]
         )
         self.up = nn.ModuleList(
-            _block(ch[level + 1] + ch[level], ch[level], bn, depth=depth) for level in reversed(range(len(ch) - 1))
+            _block(ch[level + 1] + ch[level], ch[level], norm, depth=depth) for level in reversed(range(len(ch) - 1))
         )
         if params.upsample == "shuffle":
             self.head = Conv3d(ch[0], factor**3, 1)
@@ -78,7 +99,7 @@ class UNet3dDecoder(Decoder):
                 *(
                     m
                     for cin, cout in zip(widths[:-1], widths[1:])
-                    for m in (nn.Upsample(scale_factor=2, mode="trilinear"), _block(cin, cout, bn))
+                    for m in (nn.Upsample(scale_factor=2, mode="trilinear"), _block(cin, cout, norm))
                 ),
                 Conv3d(widths[-1], 1, 3, padding=1),
             )
