@@ -197,7 +197,7 @@ def test_a_views_sweep_takes_the_table_or_a_rigs_views():
         views_overrides(hull, 6)
     rig = load_pipeline("recon_lift_r2n2_cpu")
     sets = views_overrides(rig, 30)
-    assert sets[:2] == ["data.train_views=null", "data.rig.views=30"]
+    assert sets[:3] == ["data.train_views=null", "data.val_views=null", "data.rig.views=30"]
     assert load_pipeline("recon_lift_r2n2_cpu", sets).data.views == [f"r2n2_{i:02d}" for i in range(30)]
     assert load_pipeline("recon_lift_r2n2_cpu", views_overrides(rig, 2)).data.views == ["r2n2_00", "r2n2_01"]
     # A dataset's own views (R2N2's renderings): the r2n2 rig's names, whose cameras bench reads.

@@ -213,7 +213,7 @@ def test_train_one_step_and_evaluate_per_category(fixture_root, tmp_path):
 
 LIFT_TINY = [
     "data.image_size=32", "data.source.params.views=3", "data.views=[r2n2_00, r2n2_01, r2n2_02]",
-    "data.train_views=[1, 3]", "data.num_workers=0",
+    "data.train_views=[1, 3]", "data.val_views=[1, 3]", "data.num_workers=0",
     "model.encoder.params={channels: [4, 8, 8], stride: 2, out_channels: 6, image: true, context: true}",
     "model.fuser.params.resolution=16", "model.decoder.params={resolution: 32, channels: [4, 8], depth: 1}",
     "train.epochs=1", "train.batch_size=2", "train.max_steps_per_epoch=2", "train.device=cpu", "train.amp=false",
@@ -227,7 +227,7 @@ def test_recon_lift_shapenet_trains_through_the_renderings_cameras_and_evaluates
     from recon.core.evaluation.evaluate import evaluate_checkpoint
 
     root, _ = fixture_root
-    spec = load_pipeline("recon_lift_shapenet", [f"data.root={root}", *LIFT_TINY, "data.val_views=[1, 3]"])
+    spec = load_pipeline("recon_lift_shapenet", [f"data.root={root}", *LIFT_TINY])
     trainer = start(spec, ensure_dataset(spec, root, progress=False), tmp_path / "run", quiet=True)
     read, asked = R2N2Dataset.__getitem__, []
     monkeypatch.setattr(R2N2Dataset, "__getitem__", lambda self, key: asked.append((self.train, key)) or read(self, key))

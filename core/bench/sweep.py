@@ -73,7 +73,8 @@ def resolution_overrides(spec, resolution: int) -> list[str]:
 
 def views_overrides(spec, count: int) -> list[str]:
     """The ``--set`` overrides that give ``spec`` ``count`` views."""
-    sets = [] if spec.data.train_views is None else ["data.train_views=null"]  # training's draw, not timed here
+    # Training's draws of k and validation's, not timed here.
+    sets = [f"data.{name}=null" for name in ("train_views", "val_views") if getattr(spec.data, name) is not None]
     rig = spec.data.rig
     if rig.type == "orthographic5" and all(v in VIEW_NAMES for v in spec.data.views):
         order = list(spec.data.views) + [v for v in VIEW_NAMES if v not in spec.data.views]

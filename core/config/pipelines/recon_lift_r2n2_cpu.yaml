@@ -13,6 +13,9 @@ data:
   # first k of them, k from 1 to 8, as Pix2Vox trains on R2N2; evaluation takes the first k.
   view_draw: random
   train_views: [1, 8]
+  # Validation reads each val sample with 1 to 8 views in equal shares, so the epoch kept and its
+  # threshold are the best over the counts served, not the best for 8.
+  val_views: [1, 8]
   augment:
     symmetries: {p: 0.0}  # the turns of the cube map the five views onto themselves, not these
 model:
@@ -27,8 +30,10 @@ model:
              exits: predicted, inside_hull: true}
   decoder:
     type: unet3d
-    params: {resolution: 32, channels: [8, 16, 32, 64], upsample: shuffle, depth: 2}
+    # Group norm, not batch norm: each batch has its own number of views, whose fused statistics
+    # differ, and batch norm's running ones then fit no one count (+0.02 val IoU over 1-8 views).
+    params: {resolution: 32, channels: [8, 16, 32, 64], upsample: shuffle, depth: 2, group_norm: 4}
 train:
-  epochs: 12  # 24 minutes on two cores in bfloat16, about 30 in float32
+  epochs: 12  # 24 minutes on two cores in bfloat16, 35 in float32
 eval:
   symmetries: false
