@@ -230,7 +230,12 @@ def test_recon_lift_shapenet_trains_through_the_renderings_cameras_and_evaluates
     spec = load_pipeline("recon_lift_shapenet", [f"data.root={root}", *LIFT_TINY])
     trainer = start(spec, ensure_dataset(spec, root, progress=False), tmp_path / "run", quiet=True)
     read, asked = R2N2Dataset.__getitem__, []
-    monkeypatch.setattr(R2N2Dataset, "__getitem__", lambda self, key: asked.append((self.train, key)) or read(self, key))
+
+    def recorded(self, key):
+        asked.append((self.train, key))
+        return read(self, key)
+
+    monkeypatch.setattr(R2N2Dataset, "__getitem__", recorded)
     result = trainer.fit()
     assert result.epochs == 1 and np.isfinite(result.best_val_iou)
     # Both val passes (the epoch's, then the threshold's after post-processing) read each val sample once,
