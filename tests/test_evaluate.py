@@ -63,7 +63,7 @@ def test_val_threshold_is_chosen_on_val_not_test(tiny_run, tiny_data, monkeypatc
     spec, model, payload = load_model(tiny_run / "checkpoints" / "best.pt")
     opened = []
     loader = ev._loader
-    monkeypatch.setattr(ev, "_loader", lambda s, root, split: opened.append(split) or loader(s, root, split))
+    monkeypatch.setattr(ev, "_loader", lambda s, root, split, *a: opened.append(split) or loader(s, root, split, *a))
     payload = {k: v for k, v in payload.items() if k != "threshold_source"}  # force a fresh choice
     chosen = ev.resolve_threshold(model, spec, payload, tiny_data, pick_device("cpu"))
     assert opened == ["val"]
