@@ -11,10 +11,8 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import random
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from recon.core import ReconError
@@ -23,7 +21,7 @@ from recon.core.run.checkpoint import load_model
 from recon.core.run.datasets import open_split
 from recon.core.run.device import training_precision
 from recon.core.run.files import write_atomically
-from recon.core.run.loader import make_loader
+from recon.core.run.loader import make_loader, seed_process
 from recon.core.run.predict import forward
 
 
@@ -63,9 +61,7 @@ def main(argv=None) -> int:
     try:
         spec, model, payload = load_model(source)
         # The augmentation of a loader without workers draws from these: the same call, the same statistics.
-        torch.manual_seed(spec.train.seed)
-        np.random.seed(spec.train.seed)
-        random.seed(spec.train.seed)
+        seed_process(spec.train.seed)
         train = open_split(spec, args.data, "train", augment=True)
         loader = make_loader(train, spec.train.batch_size, spec.data.num_workers, seed=spec.train.seed,
                              shuffle=True, drop_last=len(train) >= spec.train.batch_size)

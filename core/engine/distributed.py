@@ -45,6 +45,7 @@ import torch.distributed as dist
 
 from ..contracts.errors import PipelineError
 from ..run.device import pick_device
+from ..run.loader import seed_process
 
 T = TypeVar("T")
 
@@ -106,12 +107,7 @@ def seed_rank(seed: int, ctx: Context) -> None:
     Called after the model is built: DDP gives every rank rank 0's initial weights anyway.
     """
     if ctx.rank:
-        import random
-
-        rank_seed = seed * 1_000_003 + 7_919 * ctx.rank
-        torch.manual_seed(rank_seed)
-        np.random.seed(rank_seed % 2**32)
-        random.seed(rank_seed)
+        seed_process(seed * 1_000_003 + 7_919 * ctx.rank)
 
 
 def wrap(model: torch.nn.Module, device: torch.device, ctx: Context, sync_batchnorm: bool) -> torch.nn.Module:

@@ -51,7 +51,7 @@ from ..run.device import (
     precision_note,
     training_precision,
 )
-from ..run.loader import make_loader, to_device
+from ..run.loader import make_loader, seed_process, to_device
 from ..run.predict import forward, predict
 from ..run.run_folder import RunFolder
 from ..run.stops import raise_if_stopped
@@ -157,11 +157,7 @@ class Trainer:
         self.dist = distributed.setup(t.device)
         self.device = distributed.device_for(pick_device(t.device), self.dist)
         if state is None:
-            torch.manual_seed(t.seed)
-            np.random.seed(t.seed)
-            import random
-
-            random.seed(t.seed)
+            seed_process(t.seed)
         # A resumed model's weights come from the checkpoint, not from a pretrained file.
         self.model = fast_layout(build_model(without_pretrained(spec) if state else spec).to(self.device), self.device)
         self.loss_fn = build_loss(spec).to(self.device)

@@ -3,13 +3,22 @@ resumed run sees the very order the uninterrupted one saw; and batches moved to 
 
 from __future__ import annotations
 
+import random
 from typing import Any, Iterator
 
+import numpy as np
 import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, Sampler
 
 from ..data.dataset import collate_views
 from .stops import ignore_stops, stops_deferred
+
+
+def seed_process(seed: int) -> None:
+    """Python's, NumPy's and torch's global generators from one seed (NumPy's takes it mod 2^32)."""
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    random.seed(seed)
 
 
 def epoch_generator(seed: int, epoch: int, rank: int = 0) -> torch.Generator:
