@@ -5,8 +5,10 @@ predicted silhouettes' recall and precision per view against the true masks at t
 precision; and the IoU of the model, of its cap, of the true masks' hull at the silhouettes' side and of the true
 hull (one pass, no turns, threshold 0.5).
 
-    python bench/hull_cap.py RUN DATASET [--every N] [--misses N]
+    python bench/hull_cap.py RUN DATASET [--every N] [--misses N] [--views K]
 
+Any cameras: the five views' or a rig's (each item's own, as evaluation reads them). ``--views K`` keeps the
+first K of the pipeline's views, as evaluation by number of views does.
 ``--misses`` measures the cap (and the model under it) as if the run's fuser forgave that many views'
 silhouettes (``hull_misses``) instead of the number it was trained with.
 """
@@ -21,7 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from recon.core import FusionOutput
-from recon.core.contracts.geometry import visual_hull
+from recon.core.contracts.lifting import visual_hull_through
 from recon.core.data.dataset import MultiViewDataset
 from recon.core.run.checkpoint import load_model
 
@@ -33,9 +35,10 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="a run folder of a pipeline whose lift fuser has inside_hull")
-    parser.add_argument("dataset", type=Path, help="a dataset of the conventions' five views (its test split)")
+    parser.add_argument("dataset", type=Path, help="a dataset of the pipeline's views (its test split)")
     parser.add_argument("--every", type=int, default=1, help="take every N-th sample")
     parser.add_argument("--misses", type=int, help="the cap's hull_misses at this evaluation (default: the run's)")
+    parser.add_argument("--views", type=int, help="keep the first K of the pipeline's views (default: all)")
     args = parser.parse_args()
     spec, model, _ = load_model(args.run / "checkpoints" / "best.pt")
     if not getattr(model.fuser, "inside_hull", False):
@@ -46,12 +49,16 @@ def main() -> None:
         model.fuser.hull_misses = args.misses
     model.eval()
     views = tuple(spec.data.views)
+    if args.views is not None:
+        if not 1 <= args.views <= len(views):
+            parser.error(f"--views must be 1 to {len(views)} (the pipeline's views), got {args.views}")
+        views = views[:args.views]
     data = MultiViewDataset(args.dataset, "test", views=views, image_size=spec.data.image_size)
     rows: dict[str, list[tuple[float, ...]]] = {}
     for i in range(0, len(data), args.every):
         item = data[i]
         with torch.no_grad():
-            out = model(item["images"][None], views)
+            out = model(item["images"][None], views, cameras=item["cameras"][None])
             cap = model.fuser.bound(FusionOutput(None, None, out.aux), model.resolution)
             silhouettes = out.aux["hit"][0] > 0  # [V, h, w], the cap's maps
             # A pixel of the silhouettes' side is the object's if any image pixel inside it is.
@@ -60,7 +67,7 @@ def main() -> None:
                                                                   "cameras": out.aux["cameras"]}), model.resolution)
         predicted = (out.logits[0] > 0).numpy()
         truth, cap, at_side = item["voxels"].numpy() > 0.5, cap[0].numpy() > 0, at_side[0].numpy() > 0
-        hull = visual_hull({v: item["masks"][k].numpy() > 0.5 for k, v in enumerate(views)}, model.resolution)
+        hull = visual_hull_through(item["masks"][None] > 0.5, item["cameras"][None], model.resolution)[0].numpy()
         both = (silhouettes & seen).sum(dim=(1, 2)).float()
         rows.setdefault(item["kind"], []).append(
             ((cap & truth).sum() / truth.sum(), (at_side & truth).sum() / truth.sum(),
