@@ -34,6 +34,8 @@ model:
     # differ, and batch norm's running ones then fit no one count (+0.02 val IoU over 1-8 views).
     params: {resolution: 32, channels: [8, 16, 32, 64], upsample: shuffle, depth: 2, group_norm: 4}
 train:
-  epochs: 12  # 24 minutes on two cores in bfloat16, 35 in float32
+  # 20 epochs: +0.005 to +0.011 IoU over 12 at every number of views; about 40 minutes on two
+  # cores in bfloat16, 59 in float32.
+  epochs: 20
 eval:
   symmetries: false
