@@ -12,17 +12,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from recon.core import ReconError
-from recon.core.evaluation.metrics import iou
+from recon.core.evaluation.evaluate import sweep_ious
 from recon.core.model.builder import build_postproc
 from recon.core.run.checkpoint import load_model
 from recon.core.run.datasets import open_split
 from recon.core.run.device import inference_precision
 from recon.core.run.loader import make_loader
-from recon.core.run.predict import predict
 
 
 def main() -> None:
@@ -48,12 +46,7 @@ def main() -> None:
         for split in ("val", "test"):
             loader = make_loader(open_split(spec, args.data, split), spec.eval.batch_size, spec.data.num_workers)
             for k in counts:
-                ious: dict[float, list[np.ndarray]] = {t: [] for t in sweep}
-                for batch, probs, _ in predict(model, loader, precision, views=views[:k]):
-                    truth = batch["voxels"].cpu().numpy() > 0.5
-                    for t in sweep:
-                        ious[t].append(iou(chain(probs, t), truth))
-                means = {t: float(np.concatenate(v).mean()) for t, v in ious.items()}
+                means = sweep_ious(model, loader, precision, chain, sweep, views=views[:k])
                 best = max(means, key=means.get)
                 cells = [f"{m:.4f}" + ("*" if t == best else "") for t, m in means.items()]
                 print(f"| {split} | {k} | " + " | ".join(cells) + " |", flush=True)

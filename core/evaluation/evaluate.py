@@ -58,16 +58,23 @@ def val_threshold(model: torch.nn.Module, spec: PipelineSpec, root: Path, device
     """The threshold of ``eval.sweep`` with the best mean IoU on the *validation* split, after
     the post-processing chain, each sample with as many views as training validates it with
     (``data.val_views``); returns it and the sweep."""
-    chain = chain or build_postproc(spec)
-    ious: dict[float, list[np.ndarray]] = {t: [] for t in spec.eval.sweep}
     precision = inference_precision(spec.eval.precision, device)
     loader = _loader(spec, root, "val", spec.data.val_views)
-    for batch, probs, _ in predict(model, loader, precision, symmetries=turns(spec) > 1):
+    sweep = sweep_ious(model, loader, precision, chain or build_postproc(spec), spec.eval.sweep,
+                       symmetries=turns(spec) > 1)
+    return choose_threshold(sweep), sweep
+
+
+def sweep_ious(model: torch.nn.Module, loader, precision, chain: PostprocChain, thresholds: Sequence[float],
+               views: Optional[Sequence[str]] = None, symmetries: bool = False) -> dict[float, float]:
+    """The mean IoU over a loader's samples after the post-processing chain at each threshold,
+    with only ``views`` of each sample where given."""
+    ious: dict[float, list[np.ndarray]] = {t: [] for t in thresholds}
+    for batch, probs, _ in predict(model, loader, precision, views=views, symmetries=symmetries):
         gt = batch["voxels"].cpu().numpy() > 0.5
         for t in ious:
             ious[t].append(iou(chain(probs, t), gt))
-    sweep = {t: float(np.concatenate(v).mean()) for t, v in ious.items()}
-    return choose_threshold(sweep), sweep
+    return {t: float(np.concatenate(v).mean()) for t, v in ious.items()}
 
 
 def _summary(acc: MetricAccumulator, threshold: float) -> dict[str, Any]:
