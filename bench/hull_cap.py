@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from recon.core import FusionOutput
+from recon.core import FusionOutput, ReconError
 from recon.core.contracts.lifting import visual_hull_through
 from recon.core.data.dataset import MultiViewDataset
 from recon.core.run.checkpoint import load_model
@@ -40,7 +40,10 @@ def main() -> None:
     parser.add_argument("--misses", type=int, help="the cap's hull_misses at this evaluation (default: the run's)")
     parser.add_argument("--views", type=int, help="keep the first K of the pipeline's views (default: all)")
     args = parser.parse_args()
-    spec, model, _ = load_model(args.run / "checkpoints" / "best.pt")
+    try:
+        spec, model, _ = load_model(args.run / "checkpoints" / "best.pt")
+    except ReconError as e:
+        parser.error(str(e))  # exits 2
     if not getattr(model.fuser, "inside_hull", False):
         parser.error(f"{args.run}'s fuser does not keep its prediction inside a hull (inside_hull)")
     if args.misses is not None:
