@@ -34,8 +34,8 @@ model:
     # differ, and batch norm's running ones then fit no one count (+0.02 val IoU over 1-8 views).
     params: {resolution: 32, channels: [8, 16, 32, 64], upsample: shuffle, depth: 2, group_norm: 4}
 train:
-  # 20 epochs: +0.005 to +0.011 IoU over 12 at every number of views; about 40 minutes on two
-  # cores in bfloat16, 59 in float32.
+  # 20 epochs: +0.005 to +0.011 IoU over 12 at every number of views; 59 minutes on two cores
+  # in float32 (about 40 in bfloat16, scaled from 12 epochs' 24).
   epochs: 20
 eval:
   symmetries: false
