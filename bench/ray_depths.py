@@ -5,8 +5,9 @@
 For a model whose lift fuser predicts intervals (``intervals: true``): for each view's rays that
 meet the object, the mean error of the predicted entry and exit depths in voxels of the lifted
 grid, the share of those rays off by more than one voxel at either end, and the share of pixels
-whose hit (silhouette) is wrong; and, beside them, the entry and exit errors of the model's own
-output grid (thresholded at 0 logits, pooled alike) along the same rays, where both it and the
+whose hit (silhouette) is wrong, through each view's camera (so any rig; depths are fractions of
+the span each ray has inside the cube, times the lifted side); and, beside them, the entry and
+exit errors of the model's own output grid (thresholded at 0 logits, pooled alike) along the same rays, where both it and the
 target meet the object: how much better the 3D network places the surfaces than each view's
 rays do. The targets are the fuser's own: the target grid pooled to the lifted side, a coarse
 voxel occupied where any of its children is.
@@ -23,8 +24,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from recon.core import PipelineError, ReconError
-from recon.core.contracts.geometry import ray_intervals
+from recon.core import PipelineError, ReconError, rays_of_grid
 from recon.core.run.checkpoint import load_model
 from recon.core.run.datasets import open_split
 from recon.core.run.device import inference_precision
@@ -48,9 +48,11 @@ def ray_errors(checkpoint: Path, data: Path, split: str) -> dict[str, list[tuple
             side = aux["near"].shape[-1]
             target, grid = (F.adaptive_max_pool3d(v[:, None].float(), side)[:, 0] > 0.5
                             for v in (batch["voxels"], out.logits > 0))
-            for i, view in enumerate(aux["views"]):
-                hit, near, far = ray_intervals(target, view)
-                grid_hit, grid_near, grid_far = ray_intervals(grid, view)
+            side_h, side_w = aux["hit"].shape[-2:]
+            for i in range(aux["hit"].shape[1]):
+                camera = aux["cameras"][:, i]
+                hit, near, far = rays_of_grid(target, camera, side_h, side_w)
+                grid_hit, grid_near, grid_far = rays_of_grid(grid, camera, side_h, side_w)
                 entry = (aux["near"][:, i] - near).abs() * side
                 exit_ = (aux["far"][:, i] - far).abs() * side
                 grid_entry, grid_exit = (grid_near - near).abs() * side, (grid_far - far).abs() * side
