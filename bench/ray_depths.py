@@ -7,10 +7,10 @@ meet the object, the mean error of the predicted entry and exit depths in voxels
 grid, the share of those rays off by more than one voxel at either end, and the share of pixels
 whose hit (silhouette) is wrong, through each view's camera (so any rig; depths are fractions of
 the span each ray has inside the cube, times the lifted side); and, beside them, the entry and
-exit errors of the model's own output grid (thresholded at 0 logits, pooled alike) along the same rays, where both it and the
-target meet the object: how much better the 3D network places the surfaces than each view's
-rays do. The targets are the fuser's own: the target grid pooled to the lifted side, a coarse
-voxel occupied where any of its children is.
+exit errors of the model's own output grid (thresholded at 0 logits, pooled alike) along the
+same rays, where both it and the target meet the object: how much better the 3D network places
+the surfaces than each view's rays do. The targets are the fuser's own: the target grid pooled
+to the lifted side, a coarse voxel occupied where any of its children is.
 """
 
 from __future__ import annotations
