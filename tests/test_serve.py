@@ -5,6 +5,7 @@ import http.client
 import json
 import re
 import socket
+import tempfile
 import threading
 import time
 import urllib.error
@@ -214,13 +215,28 @@ def test_case_5_a_port_out_of_range_is_refused_naming_it(ckpt, port, capsys):
     assert f"--port {port} is not a port: choose one from 1 to 65535" in capsys.readouterr().err
 
 
-def test_case_5_a_port_in_use_is_refused_naming_it(ckpt, capsys):
+def test_case_5_a_port_in_use_is_refused_naming_it(ckpt, capsys, tmp_path, monkeypatch):
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where a server without --out makes its folder
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
         assert main(["serve", "--checkpoint", str(ckpt), "--port", str(port)]) == 2
     assert f"cannot listen on 127.0.0.1:{port}: port {port} is in use" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())  # the folder it made for results is gone with it
+
+
+def test_a_server_without_an_output_folder_removes_its_own_only_if_empty(pipeline, views, tmp_path, monkeypatch):
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    with serving(pipeline, None) as srv:
+        [made] = tmp_path.iterdir()
+        assert srv.out_dir == made.resolve()
+    assert not made.exists()
+    with serving(pipeline, None) as srv:
+        status, _ = post(srv, named(views))
+        assert status == 200
+    [kept] = tmp_path.iterdir()  # a result the user was told of stays, with its folder
+    assert any((kept / rid / MARKER).exists() for rid in (p.name for p in kept.iterdir()))
 
 
 def test_case_5_an_output_folder_that_is_a_file_is_refused(ckpt, tmp_path, capsys):

@@ -167,10 +167,12 @@ class ReconServer(ThreadingHTTPServer):
     request_queue_size = MAX_THREADS
 
     def __init__(self, address: tuple[str, int], pipeline: ReconstructionPipeline, out_dir: Path,
-                 log: Optional[Callable[[str], None]] = None):
+                 log: Optional[Callable[[str], None]] = None, temporary: bool = False):
+        # Set before binding: a bind that fails calls server_close, which removes a temporary out_dir.
+        self.out_dir = Path(out_dir).resolve()
+        self.temporary = temporary  # out_dir is a folder made for this server, removed if left empty
         super().__init__(address, Handler)
         self.pipeline = pipeline
-        self.out_dir = Path(out_dir).resolve()
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.log = log or (lambda line: None)
         self.model_lock = threading.Lock()
@@ -201,6 +203,11 @@ class ReconServer(ThreadingHTTPServer):
     def shutdown(self) -> None:
         self.stopping.set()
         super().shutdown()
+
+    def server_close(self) -> None:
+        super().server_close()
+        if self.temporary:
+            _remove_if_empty(self.out_dir)
 
     def reconstruct(self, files: dict[str, tuple[str, bytes]]) -> dict:
         pipe = self.pipeline
@@ -392,11 +399,19 @@ def make_server(
     check_port(port)
     out = check_output_folder(Path(out_dir)) if out_dir else Path(tempfile.mkdtemp(prefix="recon-serve-"))
     try:
-        return ReconServer((host, port), pipeline, out, log)
+        return ReconServer((host, port), pipeline, out, log, temporary=not out_dir)
     except OSError as e:
         hint = (f"port {port} is in use (another server?); choose another with --port, or --port 0 for any free one"
                 if e.errno == errno.EADDRINUSE else f"{e.strerror or e}; check --host and --port")
         raise PortError(f"cannot listen on {host}:{port}: {hint}") from e
+
+
+def _remove_if_empty(folder: Path) -> None:
+    """The server's own temporary folder, once no result is left in it (results stay where it said)."""
+    try:
+        folder.rmdir()
+    except OSError:  # not empty, or already gone
+        pass
 
 
 def serve(
