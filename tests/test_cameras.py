@@ -31,8 +31,9 @@ from recon.core import (
     view_camera,
     visual_hull_through,
 )
-from recon.core.contracts.cameras import project
+from recon.core.contracts.cameras import project, turned_cameras
 from recon.core.contracts.geometry import (
+    UPRIGHT_TURNS,
     VIEW_NAMES,
     interval_volume,
     lift,
@@ -220,6 +221,52 @@ def test_the_conventions_hull_through_cameras_is_the_tables():
     masks = torch.from_numpy(np.stack([project_mask(grid, v) for v in VIEW_NAMES]))[None]
     hull = visual_hull_through(masks, table_cameras(VIEW_NAMES, R, 1), R)[0].numpy()
     assert np.array_equal(hull, visual_hull({v: project_mask(grid, v) for v in VIEW_NAMES}, R))
+
+
+# Turns of the cube through cameras (eval.symmetries on any views) ----------------------------
+
+
+@pytest.mark.parametrize("turn", UPRIGHT_TURNS, ids=lambda t: f"{t.axes}{t.signs}")
+def test_a_turned_camera_sees_the_turned_point_where_the_camera_saw_the_point(turn):
+    cameras = random_cameras(3, 40, seed=5) + [view_camera("left", 40)]
+    cameras[1] = Camera("pinhole", np.array([[50.0, 0, 12.0], [0, 55.0, 21.0], [0, 0, 1]]), cameras[1].R,
+                        cameras[1].t, 40, 30)  # off-centre principal point, not square
+    batch = cameras_tensor(cameras)[None]
+    points = torch.rand(50, 3) - 0.5
+    q = torch.as_tensor(turn.matrix, dtype=torch.float32)
+    turned = turned_cameras(batch, turn)
+    for i in range(len(cameras)):
+        uv, z = project(batch[:, i], points)
+        turned_uv, turned_z = project(turned[:, i], points @ q.T)
+        if turn.mirrors:  # the image flipped left to right: column u is column W - 1 - u
+            uv = torch.stack([cameras[i].width - 1 - uv[..., 0], uv[..., 1]], dim=-1)
+        torch.testing.assert_close(turned_uv, uv, atol=1e-3, rtol=0)
+        torch.testing.assert_close(turned_z, z, atol=1e-5, rtol=0)
+        rotation = Camera.from_vector(turned[0, i].numpy()).R
+        assert np.linalg.det(rotation) == pytest.approx(1.0, abs=1e-5)  # a camera's, mirror or not
+
+
+def test_the_turns_of_a_perspective_hull_average_to_the_hull_itself():
+    # The hull commutes with every turn, so the average over the turns is the hull; cameras turned
+    # the wrong way, an image not flipped with its mirrored camera or a grid turned back wrong would not be.
+    from types import SimpleNamespace
+
+    from recon.core.run.predict import turned_probabilities
+
+    ball = solid_ball(24)
+    ball[:12, :6] = False  # no symmetry of its own under the turns
+    cameras = random_cameras(4, 40, seed=2)
+    masks = torch.from_numpy(silhouettes(ball, cameras))[None].float()
+    batch = {"images": torch.rand(1, 4, 3, 40, 40), "masks": masks, "cameras": cameras_tensor(cameras)[None],
+             "views": tuple(f"r2n2_{i:02d}" for i in range(4))}
+
+    def hull(b):
+        return SimpleNamespace(logits=visual_hull_through(b["masks"] > 0.5, b["cameras"], 12).float() * 20 - 10)
+
+    probs, _ = turned_probabilities(hull, batch)
+    plain = torch.sigmoid(hull(batch).logits)
+    assert (plain > 0.5).any() and (plain < 0.5).any()
+    assert ((probs > 0.5) != (plain > 0.5)).float().mean() < 2e-3  # nearest-pixel ties at exact half pixels
 
 
 # A user's photos and their cameras ------------------------------------------------------------

@@ -112,14 +112,17 @@ def test_evaluate_with_symmetries_averages_the_turns(tiny_run, evaluated, tmp_pa
         assert list(a["ids"]) == list(b["ids"]) and not np.array_equal(a["probabilities"], b["probabilities"])
 
 
-def test_symmetries_need_the_tables_views():
+def test_symmetries_need_the_tables_views_or_a_fuser_that_reads_cameras():
     from recon.core import load_pipeline
 
     spec = load_pipeline("recon_lift_cpu", ["eval.symmetries=true"])
     assert ev.turns(spec) == 8
     assert ev.turns(load_pipeline("recon_lift_cpu", ["eval.symmetries=false"])) == 1
-    spec = spec.model_copy(update={"data": spec.data.model_copy(update={"views": ["front", "r2n2_00"]})})
-    with pytest.raises(ev.PipelineError, match="eval.symmetries: view 'r2n2_00' has no camera .* set it to false"):
+    # Views of their own cameras: the lift fuser follows turned cameras, the paper's attention does not.
+    assert ev.turns(load_pipeline("recon_lift_r2n2_cpu", ["eval.symmetries=true"])) == 8
+    spec = load_pipeline("enhanced_pix2vox_cpu", ["eval.symmetries=true", "data.views=[front, r2n2_00]"])
+    with pytest.raises(ev.PipelineError, match="eval.symmetries: view 'r2n2_00' is none of the conventions' five, so "
+                                               "a turn must turn the cameras, and fuser 'attention' does not read"):
         ev.turns(spec)
 
 

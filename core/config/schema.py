@@ -60,8 +60,9 @@ class EvalSpec(Strict):
     batch_size: StrictInt = Field(8, ge=1)
     fscore_tau: float = Field(0.01, gt=0, le=1, description="F-score distance, as a fraction of the cube's side")
     report_samples: StrictInt = Field(4, ge=0, description="test samples drawn in 3D in report.html")
-    symmetries: bool = Field(False, description="average each prediction over the turns of the cube that map the "
-                             "views onto themselves (8 for the five views; the model runs once per turn)")
+    symmetries: bool = Field(False, description="average each prediction over the 8 turns of the cube that keep up "
+                             "up: the five views reordered, other views' cameras turned (a fuser that reads cameras); "
+                             "the model runs once per turn")
     precision: InferencePrecision = Field(
         "auto", description="what evaluation, reconstruction and serving compute in (training's is train.amp): "
         "auto is bfloat16 on a CPU that computes it natively, float32 on one that does not; bfloat16 on a CUDA GPU "

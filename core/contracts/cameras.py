@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from .errors import DataError
-from .geometry import VIEWS
+from .geometry import VIEWS, Symmetry
 
 CAMERA_MODELS = ("pinhole", "orthographic")
 CAMERA_KEYS = ("model", "K", "R", "t", "width", "height")
@@ -228,6 +228,23 @@ def view_camera(view: str, size: int) -> Camera:
 def cameras_tensor(cameras: Sequence[Camera]) -> torch.Tensor:
     """``[V, CAMERA_DIM]`` float32: the form a sample's cameras travel in."""
     return torch.from_numpy(np.stack([c.vector() for c in cameras]))
+
+
+def turned_cameras(cameras: torch.Tensor, turn: Symmetry) -> torch.Tensor:
+    """Cameras ``[..., CAMERA_DIM]`` that see the object turned by ``turn`` as ``cameras`` saw the
+    object itself: each pixel the same surface point, so the views need no rendering. A rotation
+    turns each camera with the world (``R Q^T``), and the images stay as they were; a mirror has
+    no such camera, so the cameras returned are those of the images flipped left to right
+    (``turn.mirrors``: flip them), each camera's x axis and principal point mirrored with them."""
+    q = torch.as_tensor(turn.matrix, dtype=cameras.dtype, device=cameras.device)
+    out = cameras.clone()
+    rotation = cameras[..., 4:13].unflatten(-1, (3, 3)) @ q.T
+    if turn.mirrors:
+        rotation[..., 0, :] = -rotation[..., 0, :]
+        out[..., 13] = -cameras[..., 13]  # t's x, mirrored with the camera's x axis
+        out[..., 2] = cameras[..., 16] - 1 - cameras[..., 2]  # cx in the flipped image
+    out[..., 4:13] = rotation.flatten(-2)
+    return out
 
 
 def project(cameras: torch.Tensor, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -178,6 +178,24 @@ class Symmetry:
         turned = [_turn_image(images[src], op) for src, op in zip(self.sources, self.image_ops)]
         return np.stack(turned) if isinstance(images, np.ndarray) else torch.stack(turned)
 
+    @property
+    def matrix(self) -> np.ndarray:
+        """The turn as the ``[3, 3]`` matrix ``Q`` of world points: a point ``p`` goes to ``Q p``."""
+        q = np.zeros((3, 3))
+        q[range(3), self.axes] = self.signs
+        return q
+
+    @property
+    def mirrors(self) -> bool:
+        """Whether the turn is a reflection (``det Q = -1``), which no camera's rotation can follow."""
+        return bool(np.linalg.det(self.matrix) < 0)
+
+
+# The 8 turns of the cube that keep up (+z) up, the symmetries of the square about z (four
+# rotations, four mirrors), the identity first.
+UPRIGHT_TURNS = tuple(Symmetry(axes, signs) for axes in ((0, 1, 2), (1, 0, 2))
+                      for signs in itertools.product((1, -1), (1, -1), (1,)))
+
 
 @functools.cache
 def view_symmetries(views: tuple[str, ...]) -> tuple[Symmetry, ...]:
@@ -200,17 +218,16 @@ def view_symmetries(views: tuple[str, ...]) -> tuple[Symmetry, ...]:
     probe = np.random.default_rng(0).random((5, 5, 5)) > 0.5  # no symmetry of its own: one match per view
     cameras = [np.moveaxis(grid_to_camera(probe, u), -1, 0) for u in views]  # [depth, row, col]
     found = []  # the identity is the first turn tried, and it always matches
-    for axes in ((0, 1, 2), (1, 0, 2)):
-        for signs in itertools.product((1, -1), (1, -1), (1,)):
-            turned = Symmetry(axes, signs).grid(probe)
-            matches = []
-            for v in views:
-                seen = np.moveaxis(grid_to_camera(turned, v), -1, 0)
-                matches.append(next(((i, op) for i, camera in enumerate(cameras)
-                                     for op in itertools.product((False, True), repeat=3)
-                                     if np.array_equal(_turn_image(camera, op), seen)), None))
-            if all(matches):
-                found.append(Symmetry(axes, signs, tuple(i for i, _ in matches), tuple(op for _, op in matches)))
+    for turn in UPRIGHT_TURNS:
+        turned = turn.grid(probe)
+        matches = []
+        for v in views:
+            seen = np.moveaxis(grid_to_camera(turned, v), -1, 0)
+            matches.append(next(((i, op) for i, camera in enumerate(cameras)
+                                 for op in itertools.product((False, True), repeat=3)
+                                 if np.array_equal(_turn_image(camera, op), seen)), None))
+        if all(matches):
+            found.append(Symmetry(turn.axes, turn.signs, tuple(i for i, _ in matches), tuple(op for _, op in matches)))
     return tuple(found)
 
 

@@ -10,9 +10,12 @@ import torch
 from torch.utils.data import DataLoader
 
 from ..config.schema import PipelineSpec
+from ..contracts.cameras import turned_cameras
 from ..contracts.errors import PipelineError
-from ..contracts.geometry import ViewError, view_symmetries
+from ..contracts.geometry import UPRIGHT_TURNS, view_symmetries, without_camera
+from ..contracts.lifting import table_view
 from ..model.reconstructor import ReconOutput
+from ..registry import get_registry
 from .device import Precision
 from .loader import to_device
 from .stops import raise_if_stopped
@@ -66,26 +69,40 @@ def probabilities(
 
 def turned_probabilities(run: Callable[[dict], ReconOutput], batch: dict) -> tuple[torch.Tensor, ReconOutput]:
     """The probabilities ``[B, R, R, R]`` of ``run`` (a batch to the model's output) averaged over
-    every turn of the cube that maps the batch's views onto themselves
-    (``recon.core.contracts.geometry.view_symmetries``: 8 for the five views), each turned back, and the
-    output on the batch as given (the first turn is the identity).
+    the turns of the cube that keep up up, each turned back, and the output on the batch as
+    given (the first turn is the identity). The model runs once per turn.
 
-    Each turn shows the model another scene of the same kind, seen by the same cameras, so the
-    average is test-time augmentation with no resampling: the views are only reordered and
-    flipped. The model runs once per turn.
+    Each turn shows the model another scene of the same kind, so the average is test-time
+    augmentation with no resampling. The conventions' views are reordered and flipped, seen by the
+    same cameras (``recon.core.contracts.geometry.view_symmetries``: 8 for the five views); any
+    other views keep their images (flipped left to right for a mirror) and have their cameras
+    turned instead (:func:`recon.core.contracts.cameras.turned_cameras`), which only a model whose
+    fuser reads the cameras follows (:func:`turns` holds a pipeline to that).
     """
-    turns = view_symmetries(tuple(batch["views"]))
+    views, cameras = tuple(batch["views"]), batch.get("cameras")
+    # The views' own cameras decide, not their names: a dataset may call its own cameras "front".
+    by_cameras = (tuple(table_view(cameras[:, i]) for i in range(len(views))) != views if torch.is_tensor(cameras)
+                  else bool(without_camera(views)))
+    if by_cameras and not torch.is_tensor(cameras):
+        raise PipelineError(f"eval.symmetries: views {', '.join(views)} are none of the conventions' and the batch "
+                            "has no cameras to turn")
+    chosen = UPRIGHT_TURNS if by_cameras else view_symmetries(views)
     first, total = None, 0.0
-    for turn in turns:
+    for turn in chosen:
         turned = dict(batch)
+        if by_cameras:
+            turned["cameras"] = turned_cameras(cameras, turn)
         for key in ("images", "masks"):
             if torch.is_tensor(batch.get(key)):
-                turned[key] = turn.views(batch[key].transpose(0, 1)).transpose(0, 1)
+                if not by_cameras:
+                    turned[key] = turn.views(batch[key].transpose(0, 1)).transpose(0, 1)
+                elif turn.mirrors:
+                    turned[key] = batch[key].flip(-1)
         out = run(turned)
         if first is None:
             first = out
         total = total + turn.ungrid(torch.sigmoid(out.logits.float()))
-    return total / len(turns), first
+    return total / len(chosen), first
 
 
 # Batch entries with a view axis beside the images: masks, and a dataset source's cameras.
@@ -103,10 +120,16 @@ def select_views(batch: dict, views: Sequence[str]) -> dict:
 
 def turns(spec: PipelineSpec) -> int:
     """How many turns of the views each prediction averages over: with ``eval.symmetries``, the
-    views' symmetries (which they must have), else 1."""
+    views' symmetries where they are the conventions' views, the 8 turns of the cameras where the
+    fuser reads cameras, else it is refused; without it, 1."""
     if not spec.eval.symmetries:
         return 1
-    try:
-        return len(view_symmetries(tuple(spec.data.views)))
-    except ViewError as e:
-        raise PipelineError(f"eval.symmetries: {e}; set it to false for these views") from e
+    views = tuple(spec.data.views)
+    if not without_camera(views):
+        return len(view_symmetries(views))
+    fuser = spec.model.fuser.type
+    if not get_registry()["fuser"].get(fuser).cls.uses_cameras:
+        raise PipelineError(
+            f"eval.symmetries: view {without_camera(views)[0]!r} is none of the conventions' five, so a turn must turn "
+            f"the cameras, and fuser {fuser!r} does not read them; set it to false for these views")
+    return len(UPRIGHT_TURNS)
