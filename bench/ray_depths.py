@@ -16,7 +16,6 @@ to the lifted side, a coarse voxel occupied where any of its children is.
 from __future__ import annotations
 
 import argparse
-import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -84,8 +83,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     try:
         rows = ray_errors(args.checkpoint, args.data, args.split)
-    except ReconError as e:  # a bad checkpoint, dataset or split: the message, not a traceback
-        sys.exit(f"error: {e}")
+    except ReconError as e:  # a bad checkpoint, dataset or split: the message and exit code 2, not a traceback
+        parser.error(str(e))
     rows["all"] = [r for kind in sorted(rows) for r in rows[kind]]
     print(
         f"{'kind':10s} {'entry':>6s} {'exit':>6s} {'off>1':>6s} {'hit':>7s} {'grid entry':>11s} {'grid exit':>10s}"

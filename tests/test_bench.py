@@ -370,3 +370,38 @@ def test_recalibrate_bn_measures_the_statistics_anew_and_keeps_the_weights(tmp_p
         code, out = call(*args)
         assert code == 2 and message in out.err, out.err
     assert not (tmp_path / "bad").exists()
+
+
+def test_ray_depths_reads_each_views_rays_through_its_camera(tmp_path, capsys, monkeypatch):
+    import runpy
+
+    from recon.core import generate_dataset
+    from recon.core.run.checkpoint import save_checkpoint
+
+    tiny = ["data.image_size=32", "data.resolution=16", "data.samples=4", "data.points=16", "data.num_workers=0",
+            "data.split={train: 0.5, val: 0.25, test: 0.25}", "data.rig={type: r2n2, views: 4}",
+            "data.views=[r2n2_00, r2n2_01, r2n2_02]", "data.val_views=null", "data.train_views=null",
+            "model.encoder.params={channels: [4, 8], stride: 2, out_channels: 6, image: true, context: true}",
+            "model.fuser.params.resolution=8", "model.decoder.params={resolution: 16, channels: [4, 8], depth: 1}"]
+    spec = load_pipeline("recon_lift_r2n2_cpu", tiny)
+    generate_dataset(tmp_path / "D", spec.data, progress=False, workers=1)
+    torch.manual_seed(0)
+    lift = save_checkpoint(tmp_path / "lift.pt", spec=spec, model=build_model(spec))
+    hull = load_pipeline("visual_hull", tiny[:8] + ["model.encoder.params.size=32"])  # lifts, predicts no rays
+    other = save_checkpoint(tmp_path / "hull.pt", spec=hull, model=build_model(hull))
+    script = str(ROOT / "bench" / "ray_depths.py")
+
+    def call(checkpoint):
+        monkeypatch.setattr("sys.argv", [script, str(checkpoint), "--data", str(tmp_path / "D")])
+        with pytest.raises(SystemExit) as done:
+            runpy.run_path(script, run_name="__main__")
+        return done.value.code, capsys.readouterr()
+
+    monkeypatch.setattr("sys.argv", [script, str(lift), "--data", str(tmp_path / "D")])
+    runpy.run_path(script, run_name="__main__")
+    rows = capsys.readouterr().out.splitlines()[1:]
+    assert rows[-1].startswith("all") and len(rows) == 2  # the one test sample's kind, then all
+    figures = [float(x) for x in rows[-1].split()[1:]]
+    assert len(figures) == 6 and all(0 <= f < 16 for f in figures)  # errors within the grid, shares within 1
+    code, out = call(other)
+    assert code == 2 and "its fuser predicts no rays" in out.err
