@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 import torch
 
@@ -405,3 +406,25 @@ def test_ray_depths_reads_each_views_rays_through_its_camera(tmp_path, capsys, m
     assert len(figures) == 6 and all(0 <= f < 16 for f in figures)  # errors within the grid, shares within 1
     code, out = call(other)
     assert code == 2 and "its fuser predicts no rays" in out.err
+
+
+def test_error_shells_counts_wrong_voxels_by_their_distance_from_the_surface(tmp_path, capsys, monkeypatch):
+    import runpy
+
+    from scipy import ndimage
+
+    shells = runpy.run_path(str(ROOT / "bench" / "error_shells.py"))["shells"]
+    truth = np.zeros((12, 12, 12), dtype=bool)
+    truth[4:8, 4:8, 4:8] = True  # 64 voxels, 56 of them on its outer layer
+    grown = ndimage.binary_dilation(truth, np.ones((3, 3, 3)))
+    far = truth.copy()
+    far[0, 0, 0] = far[2, 4, 4] = True  # 4 and 2 voxels out
+    np.testing.assert_array_equal(shells(grown, truth), [[grown.sum() - 64, 0, 0, 0], [0, 0, 0, 0]])
+    np.testing.assert_array_equal(shells(truth & ~(truth ^ ndimage.binary_erosion(truth)), truth),
+                                  [[0, 0, 0, 0], [56, 0, 0, 0]])
+    np.testing.assert_array_equal(shells(far, truth), [[0, 1, 0, 1], [0, 0, 0, 0]])
+    script = str(ROOT / "bench" / "error_shells.py")
+    monkeypatch.setattr("sys.argv", [script, str(tmp_path / "nothing"), str(tmp_path)])
+    with pytest.raises(SystemExit) as done:
+        runpy.run_path(script, run_name="__main__")
+    assert done.value.code == 2 and "nothing" in capsys.readouterr().err
