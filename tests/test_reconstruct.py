@@ -429,3 +429,13 @@ def test_files_of_the_users_in_out_are_never_overwritten(fixed_ckpt, dataset, tm
     argv = ["reconstruct", "--checkpoint", str(fixed_ckpt), "--views-dir", str(dataset), "--out", str(batch)]
     assert main(argv) == 2
     assert f"{batch / 'index.json'} is not an index recon wrote" in capsys.readouterr().err
+
+
+def test_turns_a_model_cannot_follow_through_its_cameras_are_refused_at_load(workdir):
+    from recon.core import PipelineError
+
+    # Views of their own cameras are turned by turning the cameras, which the paper's attention never reads.
+    spec = load_pipeline("enhanced_pix2vox_cpu", UNTRAINED + ["eval.symmetries=true", "data.views=[r2n2_00, r2n2_01]"])
+    path = save_checkpoint(workdir / "p2v-turns.pt", spec=spec, model=build_model(spec))
+    with pytest.raises(PipelineError, match="fuser 'attention' does not read them; set it to false"):
+        ReconstructionPipeline.from_checkpoint(path)

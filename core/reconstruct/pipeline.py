@@ -30,7 +30,7 @@ from ..model.builder import build_postproc
 from ..model.inference import optimise_for_inference
 from ..run.checkpoint import load_model, read_checkpoint
 from ..run.device import inference_precision
-from ..run.predict import forward, probabilities
+from ..run.predict import forward, probabilities, turns
 
 ViewSource = Union[ImageSource, LoadedImage]
 ViewsLike = Union[Mapping[str, ViewSource], Sequence[ViewSource]]
@@ -115,6 +115,7 @@ class ReconstructionPipeline:
                 "reconstruction from images alone needs an encoder that reads images only"
             )
         check_finite_weights(model, source)
+        turns(spec)  # eval.symmetries that the model's fuser cannot follow is refused here, not averaged wrong
         threshold = check_threshold(threshold, f"{source} ({threshold_source})")
         self.spec, self.threshold, self.aspect, self.source = spec, threshold, aspect, source
         self.threshold_source = threshold_source
