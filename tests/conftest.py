@@ -15,6 +15,14 @@ torch.set_num_threads(2)
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 
 
+@pytest.fixture(autouse=True)
+def _threads_as_the_session_set_them():
+    """A test that runs a bench script in-process (which sets torch's threads) leaves the count as it
+    was: the resume tests compare weights bit for bit with the tiny run, trained on 2 threads."""
+    yield
+    torch.set_num_threads(2)
+
+
 @pytest.fixture
 def shared_fixtures() -> Path:
     path = SHARED / "fixtures"
