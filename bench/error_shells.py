@@ -7,8 +7,8 @@ them), over the dataset's test split: the model's false positives by their chess
 object (1: touching it, 2, 3, more) and its false negatives by their distance from the outside (1: the
 object's outer layer of voxels, ...), each as a share of the true voxels; then the same for the visual
 hull of the true masks through the same cameras. Errors at distance 1 are a surface placed within a voxel;
-deeper ones are shape the model (or the hull) got wrong. One pass, no turns, at the threshold the run
-chose (its checkpoint's).
+deeper ones are shape the model (or the hull) got wrong. One pass, no turns, in the pipeline's
+evaluation precision, at the threshold the run chose (its checkpoint's).
 """
 
 from __future__ import annotations
@@ -24,8 +24,9 @@ from recon.core import ReconError
 from recon.core.contracts.lifting import visual_hull_through
 from recon.core.run.checkpoint import load_model
 from recon.core.run.datasets import open_split
+from recon.core.run.device import inference_precision
 from recon.core.run.loader import make_loader
-from recon.core.run.predict import select_views
+from recon.core.run.predict import forward, select_views
 
 DEPTHS = ("1", "2", "3", ">3")
 
@@ -57,6 +58,7 @@ def main() -> None:
             parser.error(f"--views must be counts from 1 to {len(views)} (the pipeline's views), got {args.views}")
         split = open_split(spec, args.dataset, "test")
         threshold = float(payload.get("threshold") or 0.5)
+        precision = inference_precision(spec.eval.precision, torch.device("cpu"))
         model.eval()
         totals = {k: np.zeros((2, 2, len(DEPTHS))) for k in counts}  # [model or hull, FP or FN, depth]
         true_voxels = 0.0
@@ -66,8 +68,7 @@ def main() -> None:
                 true_voxels += truth.sum()
                 for k in counts:
                     chosen = select_views(batch, views[:k])
-                    logits = model(chosen["images"], chosen["views"], cameras=chosen.get("cameras")).logits
-                    predicted = torch.sigmoid(logits.float()).numpy() >= threshold
+                    predicted = torch.sigmoid(forward(model, chosen, precision).logits).numpy() >= threshold
                     hull = visual_hull_through(chosen["masks"] > 0.5, chosen["cameras"], truth.shape[-1]).numpy()
                     for i in range(len(truth)):
                         totals[k][0] += shells(predicted[i], truth[i])
