@@ -42,20 +42,25 @@ def shells(predicted: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return out
 
 
+def view_counts(text: str) -> list[int]:
+    """``--views``: numbers of views separated by commas (argparse says which value is not)."""
+    return [int(k) for k in text.split(",")]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="a run folder (its checkpoints/best.pt)")
     parser.add_argument("dataset", type=Path, help="a dataset of the pipeline's views (its test split is read)")
-    parser.add_argument("--views", default=None, help="view counts, e.g. 1,3,8 (default: all of the pipeline's)")
+    parser.add_argument("--views", type=view_counts, help="view counts, e.g. 1,3,8 (default: all of the pipeline's)")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     try:
         spec, model, payload = load_model(args.run / "checkpoints" / "best.pt")
         views = tuple(spec.data.views)
-        counts = [int(k) for k in args.views.split(",")] if args.views else list(range(1, len(views) + 1))
+        counts = args.views or list(range(1, len(views) + 1))
         if not all(1 <= k <= len(views) for k in counts):
-            parser.error(f"--views must be counts from 1 to {len(views)} (the pipeline's views), got {args.views}")
+            parser.error(f"--views must be counts from 1 to {len(views)} (the pipeline's views), got {counts}")
         split = open_split(spec, args.dataset, "test")
         threshold = float(payload.get("threshold") or 0.5)
         precision = inference_precision(spec.eval.precision, torch.device("cpu"))
@@ -73,7 +78,7 @@ def main() -> None:
                     for i in range(len(truth)):
                         totals[k][0] += shells(predicted[i], truth[i])
                         totals[k][1] += shells(hull[i], truth[i])
-    except (ReconError, ValueError) as e:  # a bad run, dataset or --views: the message and exit code 2
+    except ReconError as e:  # a bad run or dataset: the message and exit code 2
         parser.error(str(e))
     print(f"per true voxel, by distance from the surface ({', '.join(DEPTHS)}); threshold {threshold:g}")
     columns = [f"{what} {d}" for what in ("false positives", "false negatives") for d in DEPTHS]

@@ -373,39 +373,71 @@ def test_recalibrate_bn_measures_the_statistics_anew_and_keeps_the_weights(tmp_p
     assert not (tmp_path / "bad").exists()
 
 
-def test_ray_depths_reads_each_views_rays_through_its_camera(tmp_path, capsys, monkeypatch):
-    import runpy
-
+@pytest.fixture(scope="module")
+def rig_run(tmp_path_factory) -> tuple[Path, Path]:
+    """A random-weights recon_lift_r2n2_cpu run folder at tiny sizes, and a dataset of its rig (4 samples)."""
     from recon.core import generate_dataset
     from recon.core.run.checkpoint import save_checkpoint
 
-    tiny = ["data.image_size=32", "data.resolution=16", "data.samples=4", "data.points=16", "data.num_workers=0",
+    root = tmp_path_factory.mktemp("rig-run")
+    spec = load_pipeline("recon_lift_r2n2_cpu", RIG_TINY)
+    generate_dataset(root / "D", spec.data, progress=False, workers=1)
+    torch.manual_seed(0)
+    save_checkpoint(root / "run" / "checkpoints" / "best.pt", spec=spec, model=build_model(spec), threshold=0.4)
+    return root / "run", root / "D"
+
+
+RIG_TINY = ["data.image_size=32", "data.resolution=16", "data.samples=4", "data.points=16", "data.num_workers=0",
             "data.split={train: 0.5, val: 0.25, test: 0.25}", "data.rig={type: r2n2, views: 4}",
             "data.views=[r2n2_00, r2n2_01, r2n2_02]", "data.val_views=null", "data.train_views=null",
             "model.encoder.params={channels: [4, 8], stride: 2, out_channels: 6, image: true, context: true}",
             "model.fuser.params.resolution=8", "model.decoder.params={resolution: 16, channels: [4, 8], depth: 1}"]
-    spec = load_pipeline("recon_lift_r2n2_cpu", tiny)
-    generate_dataset(tmp_path / "D", spec.data, progress=False, workers=1)
-    torch.manual_seed(0)
-    lift = save_checkpoint(tmp_path / "lift.pt", spec=spec, model=build_model(spec))
-    hull = load_pipeline("visual_hull", tiny[:8] + ["model.encoder.params.size=32"])  # lifts, predicts no rays
-    other = save_checkpoint(tmp_path / "hull.pt", spec=hull, model=build_model(hull))
-    script = str(ROOT / "bench" / "ray_depths.py")
 
-    def call(checkpoint):
-        monkeypatch.setattr("sys.argv", [script, str(checkpoint), "--data", str(tmp_path / "D")])
-        with pytest.raises(SystemExit) as done:
-            runpy.run_path(script, run_name="__main__")
-        return done.value.code, capsys.readouterr()
 
-    monkeypatch.setattr("sys.argv", [script, str(lift), "--data", str(tmp_path / "D")])
-    runpy.run_path(script, run_name="__main__")
-    rows = capsys.readouterr().out.splitlines()[1:]
-    assert rows[-1].startswith("all") and len(rows) == 2  # the one test sample's kind, then all
+def run_bench(script: str, monkeypatch, capsys, *args) -> tuple[int, str, str]:
+    """A bench script run in this process as its command line would: its exit code, stdout and stderr."""
+    import runpy
+
+    path = str(ROOT / "bench" / script)
+    monkeypatch.setattr("sys.argv", [path, *map(str, args)])
+    code = 0
+    try:
+        runpy.run_path(path, run_name="__main__")
+    except SystemExit as done:
+        code = done.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_ray_depths_reads_each_views_rays_through_its_camera(rig_run, tmp_path, capsys, monkeypatch):
+    from recon.core.run.checkpoint import save_checkpoint
+
+    run, data = rig_run
+    code, out, _ = run_bench("ray_depths.py", monkeypatch, capsys, run / "checkpoints" / "best.pt", "--data", data)
+    rows = out.splitlines()[1:]
+    assert code == 0 and rows[-1].startswith("all") and len(rows) == 2  # the one test sample's kind, then all
     figures = [float(x) for x in rows[-1].split()[1:]]
     assert len(figures) == 6 and all(0 <= f < 16 for f in figures)  # errors within the grid, shares within 1
-    code, out = call(other)
-    assert code == 2 and "its fuser predicts no rays" in out.err
+    hull = load_pipeline("visual_hull", RIG_TINY[:8] + ["model.encoder.params.size=32"])  # lifts, predicts no rays
+    other = save_checkpoint(tmp_path / "hull.pt", spec=hull, model=build_model(hull))
+    code, _, err = run_bench("ray_depths.py", monkeypatch, capsys, other, "--data", data)
+    assert code == 2 and "its fuser predicts no rays" in err
+
+
+def test_the_bench_commands_of_the_r2n2_experiments_run_on_a_rigs_model(rig_run, capsys, monkeypatch):
+    run, data = rig_run
+    code, out, _ = run_bench("hull_cap.py", monkeypatch, capsys, run, data, "--views", 2)
+    assert code == 0 and len([r for r in out.splitlines() if r.startswith("| ") and "kind" not in r]) == 1
+    code, out, _ = run_bench("thresholds_by_views.py", monkeypatch, capsys, run, data, "--views", "1,3")
+    assert code == 0 and out.count("*") >= 4  # a best threshold starred in each row: two splits, two counts
+    code, out, _ = run_bench("error_shells.py", monkeypatch, capsys, run, data, "--views", "1,3")
+    rows = [r for r in out.splitlines() if r.startswith("| 1 ") or r.startswith("| 3 ")]
+    assert code == 0 and len(rows) == 4 and all(len(r.split("|")) == 12 for r in rows)
+    for script, args, message in (("hull_cap.py", (run, data, "--views", 4), "--views must be 1 to 3"),
+                                  ("thresholds_by_views.py", (run, data, "--views", "0"), "--views must be counts"),
+                                  ("error_shells.py", (run, data, "--views", "x"), "invalid view_counts value")):
+        code, _, err = run_bench(script, monkeypatch, capsys, *args)
+        assert code == 2 and message in err, (script, err)
 
 
 def test_error_shells_counts_wrong_voxels_by_their_distance_from_the_surface(tmp_path, capsys, monkeypatch):
