@@ -8,7 +8,8 @@ object (1: touching it, 2, 3, more) and its false negatives by their distance fr
 object's outer layer of voxels, ...), each as a share of the true voxels; then the same for the visual
 hull of the true masks through the same cameras. Errors at distance 1 are a surface placed within a voxel;
 deeper ones are shape the model (or the hull) got wrong. One pass, no turns, in the pipeline's
-evaluation precision, at the threshold the run chose (its checkpoint's).
+evaluation precision, at the threshold `recon evaluate` binarises at (the pipeline's, or the one the
+run chose on val).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from scipy import ndimage
 
 from recon.core import ReconError
 from recon.core.contracts.lifting import visual_hull_through
+from recon.core.reconstruct.pipeline import declared_threshold
 from recon.core.run.checkpoint import load_model
 from recon.core.run.datasets import open_split
 from recon.core.run.device import inference_precision
@@ -62,7 +64,7 @@ def main() -> None:
         if not all(1 <= k <= len(views) for k in counts):
             parser.error(f"--views must be counts from 1 to {len(views)} (the pipeline's views), got {counts}")
         split = open_split(spec, args.dataset, "test")
-        threshold = float(payload.get("threshold") or 0.5)
+        threshold, _ = declared_threshold(spec, payload)
         precision = inference_precision(spec.eval.precision, torch.device("cpu"))
         model.eval()
         totals = {k: np.zeros((2, 2, len(DEPTHS))) for k in counts}  # [model or hull, FP or FN, depth]
