@@ -22,6 +22,7 @@ import torch
 from scipy import ndimage
 
 from recon.core import ReconError
+from recon.core.bench.sweep import view_counts
 from recon.core.contracts.lifting import visual_hull_through
 from recon.core.reconstruct.pipeline import declared_threshold
 from recon.core.run.checkpoint import load_model
@@ -44,25 +45,18 @@ def shells(predicted: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return out
 
 
-def view_counts(text: str) -> list[int]:
-    """``--views``: numbers of views separated by commas (argparse says which value is not)."""
-    return [int(k) for k in text.split(",")]
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="a run folder (its checkpoints/best.pt)")
     parser.add_argument("dataset", type=Path, help="a dataset of the pipeline's views (its test split is read)")
-    parser.add_argument("--views", type=view_counts, help="view counts, e.g. 1,3,8 (default: all of the pipeline's)")
+    parser.add_argument("--views", help="view counts, e.g. 1,3,8 (default: all of the pipeline's)")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     try:
         spec, model, payload = load_model(args.run / "checkpoints" / "best.pt")
         views = tuple(spec.data.views)
-        counts = args.views or list(range(1, len(views) + 1))
-        if not all(1 <= k <= len(views) for k in counts):
-            parser.error(f"--views must be counts from 1 to {len(views)} (the pipeline's views), got {counts}")
+        counts = view_counts(args.views, len(views))
         split = open_split(spec, args.dataset, "test")
         threshold, _ = declared_threshold(spec, payload)
         precision = inference_precision(spec.eval.precision, torch.device("cpu"))

@@ -13,6 +13,7 @@ import argparse
 from pathlib import Path
 
 from recon.core import ReconError, read_json
+from recon.core.bench.sweep import view_counts
 
 
 def per_views(path: Path) -> tuple[str, dict[int, float]]:
@@ -35,11 +36,11 @@ def main(argv=None) -> int:
     try:
         columns = [per_views(p) for p in args.runs]
         base = per_views(args.against)[1] if args.against else None
+        counts = sorted(set().union(*(ious for _, ious in columns)))
+        if args.views:
+            counts = view_counts(args.views, max(counts))
     except ReconError as e:
         parser.error(str(e))  # exits 2
-    counts = sorted(set().union(*(ious for _, ious in columns)))
-    if args.views:
-        counts = [int(k) for k in args.views.split(",")]
     header = ["views"] + [name for name, _ in columns]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))

@@ -15,6 +15,7 @@ from pathlib import Path
 import torch
 
 from recon.core import ReconError
+from recon.core.bench.sweep import view_counts
 from recon.core.evaluation.evaluate import sweep_ious
 from recon.core.model.builder import build_postproc
 from recon.core.run.checkpoint import load_model
@@ -32,12 +33,7 @@ def main() -> None:
     try:
         spec, model, _ = load_model(args.run / "checkpoints" / "best.pt")
         views = tuple(spec.data.views)
-        try:
-            counts = [int(k) for k in args.views.split(",")] if args.views else list(range(1, len(views) + 1))
-        except ValueError:
-            counts = []
-        if not counts or not all(1 <= k <= len(views) for k in counts):
-            parser.error(f"--views must be counts from 1 to {len(views)} (the pipeline's views), got {args.views}")
+        counts = view_counts(args.views, len(views))
         chain = build_postproc(spec)
         precision = inference_precision(spec.eval.precision, torch.device("cpu"))
         sweep = list(spec.eval.sweep)

@@ -296,9 +296,11 @@ def test_per_views_sets_runs_side_by_side_by_number_of_views(tmp_path, capsys, m
         "| 2 | 0.600 | - |", "| 3 | 0.700 (-0.050) | 0.750 (+0.000) |"]
     (tmp_path / "old").mkdir()
     (tmp_path / "old" / "report.json").write_text(json.dumps({"metrics": {"iou": 0.5}}))
-    for bad, message in ((str(tmp_path / "unevaluated"), "has no report: evaluate the run first"),
-                         (str(tmp_path / "old"), "is not a report of `recon evaluate`: KeyError 'per_views'")):
-        monkeypatch.setattr("sys.argv", [script, lift, bad])
+    for bad, message in (([str(tmp_path / "unevaluated")], "has no report: evaluate the run first"),
+                         ([str(tmp_path / "old")], "is not a report of `recon evaluate`: KeyError 'per_views'"),
+                         (["--views", "1,x"], "--views 1,x: give numbers of views from 1 to 3"),
+                         (["--views", "4"], "--views 4: give numbers of views from 1 to 3")):
+        monkeypatch.setattr("sys.argv", [script, lift, *bad])
         with pytest.raises(SystemExit) as done:
             runpy.run_path(script, run_name="__main__")
         assert done.value.code == 2 and message in capsys.readouterr().err
@@ -434,8 +436,9 @@ def test_the_bench_commands_of_the_r2n2_experiments_run_on_a_rigs_model(rig_run,
     rows = [r for r in out.splitlines() if r.startswith("| 1 ") or r.startswith("| 3 ")]
     assert code == 0 and len(rows) == 4 and all(len(r.split("|")) == 12 for r in rows)
     for script, args, message in (("hull_cap.py", (run, data, "--views", 4), "--views must be 1 to 3"),
-                                  ("thresholds_by_views.py", (run, data, "--views", "0"), "--views must be counts"),
-                                  ("error_shells.py", (run, data, "--views", "x"), "invalid view_counts value")):
+                                  ("thresholds_by_views.py", (run, data, "--views", "0"), "--views 0: give numbers"),
+                                  ("error_shells.py", (run, data, "--views", "x"), "--views x: give numbers"),
+                                  ("error_shells.py", (run, data, "--views", "1,4"), "from 1 to 3, separated")):
         code, _, err = run_bench(script, monkeypatch, capsys, *args)
         assert code == 2 and message in err, (script, err)
 

@@ -41,17 +41,35 @@ class Sweep:
     values: tuple[int, ...]
 
 
+def whole_numbers(text: str) -> tuple[int, ...]:
+    """``1,2,3``: whole numbers from 1, separated by commas; none where any of them is not one."""
+    try:
+        numbers = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        return ()
+    return numbers if numbers and min(numbers) >= 1 else ()
+
+
+def view_counts(text: Optional[str], most: int) -> list[int]:
+    """A bench script's ``--views 1,3,8``: numbers of views from 1 to ``most``, all of them where
+    ``text`` is none; anything else raises PipelineError saying what is allowed."""
+    if text is None:
+        return list(range(1, most + 1))
+    counts = whole_numbers(text)
+    if not counts or max(counts) > most:
+        raise PipelineError(f"--views {text}: give numbers of views from 1 to {most}, separated by commas "
+                            f"(e.g. --views 1,{most})")
+    return list(counts)
+
+
 def parse_sweep(text: str) -> Sweep:
     """``AXIS=V1,V2,...`` (``--sweep``), checked."""
     axis, sep, values = text.partition("=")
     if not sep or axis not in AXES:
         raise PipelineError(f"--sweep {text}: give AXIS=V1,V2,... with AXIS one of {', '.join(AXES)} "
                             "(e.g. --sweep resolution=32,64,128 or --sweep views=1,2,3,5)")
-    try:
-        numbers = tuple(int(v) for v in values.split(","))
-    except ValueError:
-        numbers = ()
-    if not numbers or min(numbers) < 1:
+    numbers = whole_numbers(values)
+    if not numbers:
         raise PipelineError(f"--sweep {text}: the values of {axis} must be whole numbers from 1, separated by commas "
                             f"(e.g. {axis}=" + ("32,64,128)" if axis == "resolution" else "1,2,3,5)"))
     return Sweep(axis, numbers)
