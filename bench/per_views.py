@@ -3,8 +3,8 @@
 
     python bench/per_views.py runs/lift runs/hull runs/pix2vox [--views 1,2,3,5,8] [--against runs/hull]
 
-Prints a markdown table, one row per k, one column per run, and with ``--against`` each run's
-lead over that run.
+Prints a markdown table, one row per k, one column per run (named by its pipeline, and by its folder
+too where two runs share a pipeline), and with ``--against`` each run's lead over that run.
 """
 
 from __future__ import annotations
@@ -27,6 +27,11 @@ def per_views(path: Path) -> tuple[str, dict[int, float]]:
         raise ReconError(f"{report} is not a report of `recon evaluate`: {type(e).__name__} {e}") from e
 
 
+def folder(path: Path) -> str:
+    """The run folder's name, of a run folder or of its report.json."""
+    return (path.parent if path.suffix == ".json" else path).name
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path, help="run folders or report.json files")
@@ -41,7 +46,9 @@ def main(argv=None) -> int:
             counts = view_counts(args.views, max(counts))
     except ReconError as e:
         parser.error(str(e))  # exits 2
-    header = ["views"] + [name for name, _ in columns]
+    names = [name for name, _ in columns]
+    header = ["views"] + [f"{name} ({folder(path)})" if names.count(name) > 1 else name
+                          for name, path in zip(names, args.runs)]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for k in counts:

@@ -294,6 +294,12 @@ def test_per_views_sets_runs_side_by_side_by_number_of_views(tmp_path, capsys, m
     assert capsys.readouterr().out.splitlines() == [
         "| views | lift | hull |", "|---|---|---|", "| 1 | 0.500 (+0.200) | 0.300 (+0.000) |",
         "| 2 | 0.600 | - |", "| 3 | 0.700 (-0.050) | 0.750 (+0.000) |"]
+    (tmp_path / "longer").mkdir()  # a second run of the same pipeline
+    (tmp_path / "longer" / "report.json").write_text((tmp_path / "lift" / "report.json").read_text())
+    monkeypatch.setattr("sys.argv", [script, lift, str(tmp_path / "longer" / "report.json"), hull])
+    with pytest.raises(SystemExit):
+        runpy.run_path(script, run_name="__main__")
+    assert capsys.readouterr().out.splitlines()[0] == "| views | lift (lift) | lift (longer) | hull |"
     (tmp_path / "old").mkdir()
     (tmp_path / "old" / "report.json").write_text(json.dumps({"metrics": {"iou": 0.5}}))
     for bad, message in (([str(tmp_path / "unevaluated")], "has no report: evaluate the run first"),
