@@ -52,7 +52,6 @@ from .contracts.geometry import (
 )
 from .contracts.images import IMAGENET_MEAN, IMAGENET_STD, denormalize, normalize
 from .contracts.lifting import (
-    footprint_rays,
     hull_rays,
     interval_through,
     lift_through,
@@ -121,8 +120,8 @@ __all__ = [
     "load_state_dict_file", "torchvision_weights",
     # views, cameras and grids
     "CAMERA_DIM", "Camera", "R2N2_DISTANCE", "R2N2_FOCAL", "cameras_tensor", "look_at", "pinhole", "r2n2_camera",
-    "r2n2_metadata_camera", "view_camera", "footprint_rays", "hull_rays", "interval_through", "lift_through",
-    "march", "pixel_rays", "rays_of_grid", "table_cameras", "table_view", "visual_hull_through", "voxel_projections",
+    "r2n2_metadata_camera", "view_camera", "hull_rays", "interval_through", "lift_through", "march", "pixel_rays",
+    "rays_of_grid", "table_cameras", "table_view", "visual_hull_through", "voxel_projections",
     "VIEW_NAMES", "as_seen_from", "check_views", "grid_to_camera", "hull_intervals", "interval_volume", "lift",
     "no_camera_message", "opposite_view", "ray_intervals", "resample_maps", "resize_mask", "visual_hull",
     "without_camera",

@@ -22,12 +22,10 @@ from recon.core import (
     FeatureSpec,
     build_stage,
     cameras_tensor,
-    footprint_rays,
     interval_through,
     lift_through,
     march,
     pinhole,
-    rays_of_grid,
     table_cameras,
     table_view,
     view_camera,
@@ -383,55 +381,3 @@ def test_the_serve_page_takes_a_cameras_file_for_a_model_that_reads_them(lift_ch
     finally:
         server.shutdown()
         thread.join(TIMEOUT)
-
-
-def pooled_rays(volume: torch.Tensor, cameras: torch.Tensor, side: int, n: int):
-    """The footprint's rays by hand: the n x n rays of each pixel, read one block at a time."""
-    hit, near, far = march(volume, cameras, side * n, side * n)
-    want = [torch.zeros(volume.shape[0], side, side) for _ in range(3)]
-    for row in range(side):
-        for col in range(side):
-            block = (slice(None), slice(row * n, row * n + n), slice(col * n, col * n + n))
-            h = hit[block].flatten(1)
-            want[0][:, row, col] = h.any(1).float()
-            want[1][:, row, col] = torch.where(h, near[block].flatten(1), torch.tensor(9.0)).amin(1) * h.any(1)
-            want[2][:, row, col] = torch.where(h, far[block].flatten(1), torch.tensor(-9.0)).amax(1) * h.any(1)
-    return want
-
-
-def test_a_pixels_footprint_keeps_what_its_centre_ray_passes_by():
-    # one voxel at a time, anywhere in the grid: a pixel twice a voxel's side sees it in its footprint
-    # always, through its centre ray only where the voxel happens to hold the centre's sample
-    cameras = cameras_tensor(random_cameras(1, 32, seed=5))
-    side, centre_misses = 8, 0
-    for index in np.random.default_rng(4).choice(R ** 3, 40, replace=False):
-        volume = torch.zeros(1, R ** 3, dtype=torch.bool)
-        volume[0, index] = True
-        volume = volume.reshape(1, R, R, R)
-        hit, near, far = footprint_rays(volume, cameras, side, side, 4)
-        for got, want in zip((hit.float(), near, far), pooled_rays(volume, cameras, side, 4)):
-            torch.testing.assert_close(got, want, atol=1e-6, rtol=0)
-        if not march(volume, cameras, 32, 32)[0].any():
-            continue  # the voxel is outside this camera's view
-        assert hit.any()
-        centre_misses += not rays_of_grid(volume, cameras, side, side)[0].any()
-    assert centre_misses > 5
-    for got, want in zip(footprint_rays(volume, cameras, side, side, 1), rays_of_grid(volume, cameras, side, side)):
-        assert torch.equal(got, want)
-
-
-def test_the_silhouettes_learn_the_footprints_targets_where_the_fuser_declares_them():
-    cameras = cameras_tensor(random_cameras(2, 32, seed=6))[None]
-    names = ("r2n2_00", "r2n2_01")
-    ctx = BuildContext(names, 32, 16, FeatureSpec("spatial", 6, (8, 8)))
-    target = torch.zeros(1, 16, 16, 16)
-    target[0, 3:13, 7, 7] = 1  # a rod one voxel thin
-    fusers = {n: build_stage("fuser", {"type": "lift", "params": {"resolution": 16, "intervals": True,
-                                                                   "ray_footprint": n}}, ctx) for n in (1, 4)}
-    aux = fusers[4](torch.randn(1, 2, 6, 8, 8), names, cameras=cameras).aux
-    hits = torch.stack([footprint_rays(target > 0.5, cameras[:, i], 8, 8, 4)[0] for i in range(2)], dim=1)
-    aux["hit"] = torch.where(hits, 20.0, -20.0)  # silhouettes holding every pixel the rod crosses
-    assert fusers[4].auxiliary_losses(aux, target)["interval_hit"] < 1e-6
-    assert fusers[1].auxiliary_losses(aux, target)["interval_hit"] > 0.1
-    with pytest.raises(ValueError, match="ray_footprint sets the intervals' targets"):
-        build_stage("fuser", {"type": "lift", "params": {"ray_footprint": 2}}, ctx)

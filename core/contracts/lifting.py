@@ -173,24 +173,6 @@ def rays_of_grid(volume: torch.Tensor, cameras: torch.Tensor, height: int,
     return march(volume, cameras, height, width)
 
 
-def footprint_rays(volume: torch.Tensor, cameras: torch.Tensor, height: int, width: int,
-                   footprint: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """:func:`rays_of_grid` over each pixel's whole footprint: ``footprint x footprint`` rays spread
-    across each pixel of the ``h x w`` map, a pixel hit where any of them hits, entered at the nearest
-    of their entries and left at the farthest of their exits. A ray through a pixel's centre alone
-    misses a part thinner than the pixel wherever the part does not cross the centre."""
-    if footprint == 1:
-        return rays_of_grid(volume, cameras, height, width)
-    hit, near, far = rays_of_grid(volume, cameras, height * footprint, width * footprint)
-    shape = (hit.shape[0], height, footprint, width, footprint)
-    hit, near, far = (m.reshape(shape) for m in (hit, near, far))
-    pooled_hit = hit.any(4).any(2)
-    nearest = torch.where(hit, near, torch.full_like(near, float("inf"))).amin((2, 4))
-    farthest = torch.where(hit, far, torch.full_like(far, float("-inf"))).amax((2, 4))
-    zero = torch.zeros_like(nearest)
-    return pooled_hit, torch.where(pooled_hit, nearest, zero), torch.where(pooled_hit, farthest, zero)
-
-
 def hull_rays(hits: torch.Tensor, cameras: torch.Tensor, resolution: int,
               views: Optional[Sequence[str]] = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Where each view's rays enter and leave the visual hull of silhouettes ``hits`` ``[B, V, h, w]``
@@ -237,6 +219,6 @@ def resample_rays(maps: torch.Tensor, cameras: torch.Tensor, resolution: int, mo
 
 
 __all__ = [
-    "footprint_rays", "hull_rays", "interval_through", "lift_through", "march", "pixel_rays", "ray_grid_side",
-    "rays_of_grid", "resample_rays", "table_cameras", "table_view", "visual_hull_through", "voxel_projections",
+    "hull_rays", "interval_through", "lift_through", "march", "pixel_rays", "ray_grid_side", "rays_of_grid",
+    "resample_rays", "table_cameras", "table_view", "visual_hull_through", "voxel_projections",
 ]

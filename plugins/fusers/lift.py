@@ -39,12 +39,12 @@ from recon.core import (
     PipelineError,
     ShapeError,
     as_seen_from,
-    footprint_rays,
     hookimpl,
     hull_rays,
     interval_through,
     lift_through,
     opposite_view,
+    rays_of_grid,
     resample_maps,
     table_cameras,
     table_view,
@@ -100,13 +100,6 @@ class LiftParams(Params):
         "it (the cap is its views' (N+1)-th lowest hit logit; with V views at most V-1 are forgiven), so a "
         "thin part that one silhouette misses is left for the 3D network to judge",
     )
-    ray_footprint: int = Field(
-        1,
-        ge=1,
-        description="intervals: each silhouette pixel's targets from N x N rays spread across it (hit where any "
-        "hits, the nearest entry, the farthest exit; 1: the ray through its centre alone), so that a part "
-        "thinner than a pixel stays in the silhouette that caps the grid",
-    )
     interval_weight: float = Field(1.0, ge=0, description="weight of the intervals' loss terms in training")
     sharpness: float = Field(4.0, gt=0, description="slope of the soft interval's edges, per voxel")
 
@@ -118,8 +111,6 @@ class LiftParams(Params):
             raise ValueError("inside_hull carves inside the intervals' predicted silhouettes, and intervals is false")
         if self.hull_misses and not self.inside_hull:
             raise ValueError("hull_misses sets which voxels inside_hull keeps, and inside_hull is false")
-        if self.ray_footprint > 1 and not self.intervals:
-            raise ValueError("ray_footprint sets the intervals' targets, and intervals is false")
         if self.pair_channels is not None and not {"pairs", "variance"} & set(self.fusion):
             raise ValueError("pair_channels sets how pairs and variance compare, and fusion has neither")
         return self
@@ -152,7 +143,6 @@ class LiftFuser(Fuser):
             params.sharpness,
         )
         self.exits, self.inside_hull, self.hull_misses = params.exits, params.inside_hull, params.hull_misses
-        self.ray_footprint = params.ray_footprint
         c = ctx.input.channels
         if self.intervals and c < 3:
             raise PipelineError(
@@ -325,16 +315,14 @@ class LiftFuser(Fuser):
     def auxiliary_losses(self, aux: dict[str, Any], target: torch.Tensor) -> dict[str, torch.Tensor]:
         """Each view's hit (BCE) and entry and exit depths (L1 in depth fractions, where the ray hits)
         against the target's rays at the lifted resolution, where a voxel is occupied if any of
-        the target's voxels inside it is (so the intervals never carve into the object); with
-        ``ray_footprint``, against all the rays across each pixel (:func:`footprint_rays`)."""
+        the target's voxels inside it is (so the intervals never carve into the object)."""
         grids = target.float()
         if grids.shape[-1] != self.resolution:
             grids = F.adaptive_max_pool3d(grids[:, None], self.resolution)[:, 0]
         hit_loss = depth_loss = 0.0
         cameras, v = aux["cameras"], aux["hit"].shape[1]
         for i in range(v):
-            hit, near, far = footprint_rays(grids > 0.5, cameras[:, i], *aux["hit"].shape[-2:],
-                                            self.ray_footprint)
+            hit, near, far = rays_of_grid(grids > 0.5, cameras[:, i], *aux["hit"].shape[-2:])
             hit_loss = hit_loss + F.binary_cross_entropy_with_logits(aux["hit"][:, i], hit.float())
             error = (aux["near"][:, i] - near).abs() + (aux["far"][:, i] - far).abs()
             depth_loss = depth_loss + (error * hit).sum() / hit.sum().clamp(min=1)
