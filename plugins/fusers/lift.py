@@ -125,7 +125,8 @@ class LiftFuser(Fuser):
     takes = frozenset({"spatial"})
     # Tried and not kept (docs/experiments.md, docs/generalisation.md): carving finer than the lifted
     # grid; pairs of the views' own images at a finer side; each view's lifted features as channels
-    # of its own; silhouettes supervised at the encoder map's own side (hits: map).
+    # of its own; silhouettes supervised at the encoder map's own side (hits: map), or over each
+    # pixel's whole footprint (ray_footprint).
     retired = {"interval_resolution": None, "pair_source": "features", "pair_resolution": None, "hits": "rays"}
 
     def __init__(self, params: LiftParams, ctx: BuildContext):
