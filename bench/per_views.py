@@ -16,20 +16,20 @@ from recon.core import ReconError, read_json
 from recon.core.bench.sweep import view_counts
 
 
+def folder(path: Path) -> str:
+    """The run folder's name, of a run folder or of its report.json."""
+    return (path.parent if path.suffix == ".json" else path).name
+
+
 def per_views(path: Path) -> tuple[str, dict[int, float]]:
     """A run's name and its IoU by number of views; a run without them raises ReconError saying why."""
     report = path / "report.json" if path.is_dir() else path
     try:
         data = read_json(report, what="a run's report.json",
                          missing=f"{path} has no report: evaluate the run first (`recon evaluate --run {path}`)")
-        return data.get("pipeline", report.parent.name), {int(k): float(v["iou"]) for k, v in data["per_views"].items()}
+        return data.get("pipeline", folder(path)), {int(k): float(v["iou"]) for k, v in data["per_views"].items()}
     except (KeyError, TypeError, ValueError, AttributeError) as e:
         raise ReconError(f"{report} is not a report of `recon evaluate`: {type(e).__name__} {e}") from e
-
-
-def folder(path: Path) -> str:
-    """The run folder's name, of a run folder or of its report.json."""
-    return (path.parent if path.suffix == ".json" else path).name
 
 
 def main(argv=None) -> int:
