@@ -74,7 +74,7 @@ def main() -> None:
                     for i in range(len(truth)):
                         totals[k][0] += shells(predicted[i], truth[i])
                         totals[k][1] += shells(hull[i], truth[i])
-    except ReconError as e:  # a bad run or dataset: the message and exit code 2
+    except ReconError as e:  # a bad run, dataset or --views: the message and exit code 2
         parser.error(str(e))
     print(f"per true voxel, by distance from the surface ({', '.join(DEPTHS)}); threshold {threshold:g}")
     columns = [f"{what} {d}" for what in ("false positives", "false negatives") for d in DEPTHS]

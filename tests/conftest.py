@@ -10,7 +10,8 @@ import torch
 
 from support import tiny_spec
 
-torch.set_num_threads(2)
+THREADS = 2  # the CI machine's cores
+torch.set_num_threads(THREADS)
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 
@@ -18,9 +19,9 @@ SHARED = Path(__file__).resolve().parents[2] / "shared"
 @pytest.fixture(autouse=True)
 def _threads_as_the_session_set_them():
     """A test that runs a bench script in-process (which sets torch's threads) leaves the count as it
-    was: the resume tests compare weights bit for bit with the tiny run, trained on 2 threads."""
+    was: the resume tests compare weights bit for bit with the tiny run, trained on these threads."""
     yield
-    torch.set_num_threads(2)
+    torch.set_num_threads(THREADS)
 
 
 @pytest.fixture
