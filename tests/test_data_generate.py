@@ -286,6 +286,15 @@ def test_case_13b_workers_stop_soon_after_their_parent_is_killed(tmp_path):
             os.kill(pid, signal.SIGKILL)
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl's parent-death signal is Linux's")
+def test_case_13c_a_worker_asks_linux_to_kill_it_with_its_parent():
+    # What makes 13b's bound hold on a loaded machine: the kernel's SIGKILL, not the worker's poll.
+    script = ("import ctypes, os; from recon.core.data.generator import _worker_init; _worker_init(os.getppid()); "
+              "sig = ctypes.c_int(); ctypes.CDLL(None).prctl(2, ctypes.byref(sig), 0, 0, 0); print(sig.value)")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == str(int(signal.SIGKILL))
+
+
 def _stat(pid: int) -> list[str]:
     text = Path(f"/proc/{pid}/stat").read_text()
     return text[text.rindex(")") + 2:].split()  # state, parent, ...

@@ -8,10 +8,13 @@ give the same bytes.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import multiprocessing
 import multiprocessing.pool
 import os
+import signal
+import sys
 import threading
 import time
 from contextlib import contextmanager, nullcontext
@@ -43,6 +46,7 @@ GENERATORS = (GENERATOR, MESH_GENERATOR)
 # Bump when the same settings would give different samples: a rerun then rewrites them all.
 GENERATOR_VERSION = "1.0"
 PARENT_POLL_S = 0.2
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 @dataclass(frozen=True)
@@ -143,12 +147,28 @@ def _worker_init(parent: int) -> None:
     import cv2
 
     cv2.setNumThreads(1)  # one process per core already; threads would only contend
-    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
+    # A parent killed outright (kill -9) cannot stop its pool, and a worker would go on through
+    # the tasks already queued to it. On Linux the kernel kills it with its parent; elsewhere it
+    # stops within a poll of its parent going.
+    if not _killed_with_parent():
+        threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
+    if os.getppid() != parent:  # gone before the kernel was asked
+        os._exit(1)
+
+
+def _killed_with_parent() -> bool:
+    """Asks Linux to SIGKILL this process when the thread that started it ends (prctl's
+    PR_SET_PDEATHSIG; a pool starts its workers from the thread that owns it); False elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
 
 
 def _exit_with_parent(parent: int) -> None:
-    # A parent killed outright (kill -9) cannot stop its pool, and a worker would go on through
-    # the tasks already queued to it; it stops instead within a poll of its parent going.
     while os.getppid() == parent:
         time.sleep(PARENT_POLL_S)
     os._exit(1)
