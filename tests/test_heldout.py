@@ -31,7 +31,7 @@ def _small(monkeypatch, name: str, samples: int) -> None:
 def test_training_mix_leaves_the_held_out_families_out():
     assert set(HELDOUT_FAMILIES) < set(PROCEDURAL_KINDS)
     assert DataSpec(kinds="procedural-train").kinds == [k for k in PROCEDURAL_KINDS if k not in HELDOUT_FAMILIES]
-    assert DataSpec(kinds="procedural").kinds == list(PROCEDURAL_KINDS)  # all nine, as before
+    assert DataSpec(kinds="procedural").kinds == list(PROCEDURAL_KINDS)  # all ten
     assert HELDOUT_SETS["heldout-families"].kinds == HELDOUT_FAMILIES
     assert not set(KIND_MIXES["procedural-train"]) & set(HELDOUT_SETS["heldout-families"].kinds)
 

@@ -158,7 +158,7 @@ def test_the_mix_is_balanced_across_families():
         share = {"train": 8, "val": 1, "test": 1}[name]
         assert all(kinds.count(k) == share for k in PROCEDURAL_KINDS), (name, kinds)
     # A mix of the eight and the families: the word expands in place, each kind dealt in turn.
-    mixed = DataSpec(kinds=["cube", "procedural", "torus"], samples=33)
+    mixed = DataSpec(kinds=["cube", "procedural", "torus"], samples=3 * (len(PROCEDURAL_KINDS) + 2))
     assert mixed.kinds == ["cube", *PROCEDURAL_KINDS, "torus"]
     assert set(manifest_for(mixed)["counts"].values()) == {3}
 

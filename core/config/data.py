@@ -16,12 +16,12 @@ SHAPE_KINDS: tuple[str, ...] = ("cube", "sphere", "cylinder", "cone", "torus", "
 # The procedural families beyond the eight (recon.core.data.procedural, docs/shapes.md); ``kinds: procedural``
 # (or the word among other names) stands for all of them. The eight stay the default.
 PROCEDURAL_KINDS: tuple[str, ...] = ("drilled_box", "cup", "bracket", "superquadric", "vase", "extrusion", "plate",
-                                     "rods", "assembly")
+                                     "rods", "stool", "assembly")
 KNOWN_KINDS: tuple[str, ...] = SHAPE_KINDS + PROCEDURAL_KINDS
 # The families the held-out set ``heldout-families`` draws (docs/generalisation.md): never to be trained on, so
 # ``procedural-train`` mixes the others. Each has a relative among those trained on (a drilled box's holes, a plate's;
-# a cup's cavity, a hollow vase's; rods' thin parts, a plate's and a bracket's), so the set asks whether what was
-# learnt of a property carries over to a shape never seen.
+# a cup's cavity, a hollow vase's; rods' round thin parts, a stool's legs and rungs), so the set asks whether what
+# was learnt of a property carries over to a shape never seen.
 HELDOUT_FAMILIES: tuple[str, ...] = ("drilled_box", "cup", "rods")
 KIND_MIXES: dict[str, tuple[str, ...]] = {
     "procedural": PROCEDURAL_KINDS,

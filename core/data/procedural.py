@@ -428,6 +428,51 @@ def _rods(draw: Draws) -> Procedural:
     return Procedural("rods", params, half, body=body, thinnest=2 * radius)
 
 
+@family("stool", "a seat (a square slab or a disc) on three or four round legs, upright or splayed, with or "
+        "without rungs between them", round=(0, 1), legs=(3, 4), depth=(0.7, 1.0), height=(0.5, 1.0),
+        thickness=(0.12, 0.16), radius=(0.06, 0.09), splay=(0.0, 0.15), phase=(0.0, 1.0), rungs=(0, 1),
+        rung_height=(0.25, 0.6))
+def _stool(draw: Draws) -> Procedural:
+    round_ = int(draw.whole("round"))
+    count = int(draw.whole("legs")) if round_ else 4  # a square seat stands on its four corners
+    depth = 1.0 if round_ else draw("depth")
+    height, thickness, radius = draw("height"), draw("thickness"), draw("radius")
+    splay, rungs = draw("splay"), int(draw.whole("rungs"))
+    # A splayed stool's seat shrinks so that its feet, pushed outwards by the same factor, stay within 1 x depth.
+    shrink = 1.0 - 2.0 * splay
+    under = height - thickness
+    if round_:
+        phase = draw("phase")
+        angles = 2 * np.pi * (np.arange(count) + phase) / count
+        tops = (0.5 * shrink - radius) * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+        seat = Moved(_cylinder(0.5 * shrink, thickness / 2), np.array([0.0, 0.0, height - thickness / 2]))
+    else:
+        corners = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])  # in turn round the seat
+        tops = corners * (np.array([0.5, depth / 2]) * shrink - radius)
+        seat = Moved(Box(np.array([0.5 * shrink, depth / 2 * shrink, thickness / 2])),
+                     np.array([0.0, 0.0, height - thickness / 2]))
+    # Each leg's foot stands on the floor z = 0 (the capsule's end sphere touches it).
+    feet = np.column_stack([tops / shrink, np.full(count, radius)])
+    heads = np.column_stack([tops, np.full(count, under)])
+    parts = [seat] + [Capsule(f, h, radius) for f, h in zip(feet, heads)]
+    params = {"round": round_, "legs": count, "depth": depth, "height": height, "thickness": thickness,
+              "radius": radius, "splay": splay, "rungs": rungs}
+    if round_:
+        params["phase"] = phase
+    if rungs:
+        at = draw("rung_height")
+        joints = feet + at * (heads - feet)
+        parts += [Capsule(joints[i], joints[(i + 1) % count], radius) for i in range(count)]
+        params["rung_height"] = at
+    ends = np.concatenate([feet, heads])
+    low = np.minimum(ends.min(axis=0) - radius, [-0.5 * shrink, -depth / 2 * shrink, 0.0])
+    high = np.maximum(ends.max(axis=0) + radius, [0.5 * shrink, depth / 2 * shrink, height])
+    scale = 1.0 / (high - low).max()  # >= 1: every part lies within 1 x depth x height
+    body = Moved(Union(tuple(parts)), -(low + high) / 2 * scale, scale=scale)
+    return Procedural("stool", params, (high - low) * scale / 2, body=body,
+                      thinnest=min(thickness, 2 * radius) * scale)
+
+
 PART_KINDS = ("sphere", "box", "cylinder", "cone")
 
 

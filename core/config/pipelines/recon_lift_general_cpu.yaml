@@ -5,8 +5,10 @@ base: recon_lift_cpu
 description: recon_lift_cpu on the eight kinds and six procedural families in mixed looks, carved inside its predicted silhouettes.
 data:
   samples: 1200
-  # The eight kinds and procedural-train: drilled_box, cup and rods stay unseen for heldout-families.
-  kinds: [cube, sphere, cylinder, cone, torus, pyramid, prism, ellipsoid, procedural-train]
+  # The eight kinds and six procedural families: drilled_box, cup and rods stay unseen for heldout-families,
+  # and stool, in procedural-train, is not yet measured at this budget (docs/generalisation.md).
+  kinds: [cube, sphere, cylinder, cone, torus, pyramid, prism, ellipsoid, bracket, superquadric, vase, extrusion,
+          plate, assembly]
   # shaded, flat, textured, studio: one per sample; foreign stays unseen for second-appearance.
   appearance: mix
 model:
