@@ -117,6 +117,41 @@ def test_the_bound_checks_can_fail():
     assert not (np.abs(Twice().sdf(probes)) <= nearest(probes, surface) + 1e-6).all()
 
 
+def feet(shape: Procedural, above: float = 0.03, step: float = 1 / 128) -> int:
+    """How many separate pieces of ``shape`` cross the plane ``above`` its floor."""
+    from scipy import ndimage
+
+    axis = np.arange(-0.55, 0.55 + step / 2, step)
+    x, y = np.meshgrid(axis, axis, indexing="ij")
+    plane = np.stack([x, y, np.full_like(x, -shape.half_extents[2] + above)], -1)
+    return ndimage.label(shape.sdf(plane) < 0)[1]
+
+
+def test_a_stool_stands_on_its_legs():
+    """Near the floor a stool is its legs alone, one piece each; rungs, when drawn, join them higher up."""
+    seen = set()
+    for seed in range(24):
+        shape = random_shape("stool", np.random.default_rng([7, seed]))
+        legs, rungs = shape.params["legs"], shape.params["rungs"]
+        assert feet(shape) == legs, (seed, shape.params)
+        seen.add((shape.params["round"], legs, rungs))
+        if rungs:  # at the rungs' height the legs are one piece
+            p = shape.params
+            scale = 2 * shape.half_extents[2] / p["height"]
+            joints = scale * (p["radius"] + p["rung_height"] * (p["height"] - p["thickness"] - p["radius"]))
+            assert feet(shape, above=joints) == 1, (seed, p)
+    assert {(0, 4), (1, 3), (1, 4)} <= {(r, n) for r, n, _ in seen} and {0, 1} <= {r for *_, r in seen}
+
+
+def test_the_feet_count_can_fail():
+    """A stool with a leg taken away is found one foot short."""
+    shape = random_shape("stool", np.random.default_rng([7, 0]))
+    body = shape.body  # Moved(Union((seat, *legs, *rungs)))
+    kept = body.part.parts[:shape.params["legs"]]  # the seat and all legs but the last
+    shorter = type(body)(type(body.part)(kept), body.offset, body.rotation, body.scale)
+    assert feet(Procedural("stool", shape.params, shape.half_extents, body=shorter)) == shape.params["legs"] - 1
+
+
 @pytest.fixture(scope="module")
 def procedural(tmp_path_factory):
     """Two samples of each family, 32^3 voxels, 32 px views."""
