@@ -6,6 +6,7 @@ from __future__ import annotations
 import filecmp
 import json
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ from recon.core.data import check_dataset, generate_dataset
 from recon.core.data.generator import Settings, manifest_for
 from recon.core.data.points import sample_surface, surface_mesh
 from recon.core.data.pose import SIZE_RANGE
-from recon.core.data.procedural import FAMILIES, MIN_THICKNESS, Procedural
+from recon.core.data.procedural import FAMILIES, MIN_THICKNESS, Procedural, Union
 from recon.core.data.shapes import random_shape
 from recon.core.data.solids import Ellipsoid
 
@@ -147,8 +148,7 @@ def test_the_feet_count_can_fail():
     """A stool with a leg taken away is found one foot short."""
     shape = random_shape("stool", np.random.default_rng([7, 0]))
     body = shape.body  # Moved(Union((seat, *legs, *rungs)))
-    kept = body.part.parts[:shape.params["legs"]]  # the seat and all legs but the last
-    shorter = type(body)(type(body.part)(kept), body.offset, body.rotation, body.scale)
+    shorter = replace(body, part=Union(body.part.parts[:shape.params["legs"]]))  # the seat, all legs but the last
     assert feet(Procedural("stool", shape.params, shape.half_extents, body=shorter)) == shape.params["legs"] - 1
 
 

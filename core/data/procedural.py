@@ -445,12 +445,12 @@ def _stool(draw: Draws) -> Procedural:
         phase = draw("phase")
         angles = 2 * np.pi * (np.arange(count) + phase) / count
         tops = (0.5 * shrink - radius) * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
-        seat = Moved(_cylinder(0.5 * shrink, thickness / 2), np.array([0.0, 0.0, height - thickness / 2]))
+        slab = _cylinder(0.5 * shrink, thickness / 2)
     else:
         corners = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])  # in turn round the seat
         tops = corners * (np.array([0.5, depth / 2]) * shrink - radius)
-        seat = Moved(Box(np.array([0.5 * shrink, depth / 2 * shrink, thickness / 2])),
-                     np.array([0.0, 0.0, height - thickness / 2]))
+        slab = Box(np.array([0.5 * shrink, depth / 2 * shrink, thickness / 2]))
+    seat = Moved(slab, np.array([0.0, 0.0, height - thickness / 2]))
     # Each leg's foot stands on the floor z = 0 (the capsule's end sphere touches it).
     feet = np.column_stack([tops / shrink, np.full(count, radius)])
     heads = np.column_stack([tops, np.full(count, under)])
