@@ -3,6 +3,7 @@
 The tiny dataset and run live under pytest's session base folder and are made once a session.
 """
 
+import signal
 from pathlib import Path
 
 import pytest
@@ -22,6 +23,16 @@ def _threads_as_the_session_set_them():
     was: the resume tests compare weights bit for bit with the tiny run, trained on these threads."""
     yield
     torch.set_num_threads(THREADS)
+
+
+@pytest.fixture
+def ctrl_c_reaches_the_process():
+    """SIGINT handled as at a terminal (Python's KeyboardInterrupt), for the stop tests: a shell without job
+    control starts its background jobs with SIGINT ignored, which recon rightly keeps ignored (and a child
+    inherits), so those tests would otherwise depend on how pytest was started."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
 
 
 @pytest.fixture

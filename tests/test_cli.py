@@ -230,7 +230,8 @@ def test_the_top_of_the_package_gives_the_user_facing_names():
     (0, signal.SIGTERM, TERMINATED, "stopped (SIGTERM)"), (1, signal.SIGTERM, TERMINATED, "stopped (SIGTERM)"),
     (1, signal.SIGINT, INTERRUPTED, "interrupted\n"),
 ])
-def test_a_stop_request_ends_a_training_run_as_ctrl_c_does(tmp_path, tiny_data, workers, stop, code, said):
+def test_a_stop_request_ends_a_training_run_as_ctrl_c_does(tmp_path, tiny_data, workers, stop, code, said,
+                                                       ctrl_c_reaches_the_process):
     # SIGTERM is what `kill`, `timeout` and batch schedulers send, the last to every process of the job
     # (here the whole process group, the data loader's workers too): the run saves and says how to resume.
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}

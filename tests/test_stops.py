@@ -23,7 +23,7 @@ class _StopsInItsFinaliser:
 
 
 @pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
-def test_a_stop_signal_raises_an_interrupt_and_is_remembered(stop):
+def test_a_stop_signal_raises_an_interrupt_and_is_remembered(stop, ctrl_c_reaches_the_process):
     before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     with stops_as_interrupts() as request:
         with pytest.raises(KeyboardInterrupt):
