@@ -314,3 +314,32 @@ def test_a_run_with_a_weight_average_keeps_it_and_resumes_exactly(tmp_path, tiny
         for name, value in last[key].items():
             assert torch.equal(value, resumed[key][name]), (key, name)
     assert _metrics(tmp_path / "run") == _metrics(reference)
+
+
+def test_train_init_starts_from_a_checkpoints_weights_and_says_so(tmp_path, tiny_data, tiny_run, capsys):
+    best = tiny_run / "checkpoints" / "best.pt"
+    trainer = start(tiny_spec(f"train.init={best}", "train.epochs=1", "train.max_steps_per_epoch=1"), tiny_data,
+                    tmp_path / "run")
+    kept = read_checkpoint(best)
+    ours = trainer.model.state_dict()
+    assert ours.keys() == kept["model"].keys()
+    for name, value in kept["model"].items():
+        assert torch.equal(ours[name], value), name
+    trainer.fit()
+    said = f"weights from {best}: pipeline 'enhanced_pix2vox_cpu', epoch {kept['epoch']}, val IoU "
+    assert said in capsys.readouterr().err and said in (tmp_path / "run" / "train.log").read_text()
+
+
+@pytest.mark.parametrize("bad", ["another model", "no file"])
+def test_train_init_that_does_not_fit_stops_a_run_before_its_dataset_is_made(tmp_path, tiny_run, capsys, bad):
+    data = tmp_path / "not_yet"
+    init = tiny_run / "checkpoints" / ("best.pt" if bad == "another model" else "nowhere.pt")
+    err = _cli_error(["run", "--pipeline", "enhanced_pix2vox_cpu", "--data", str(data), "--out", str(tmp_path / "run"),
+                      *_sets(TINY + [f"train.init={init}", "model.fuser.params.hidden=16"])], capsys)
+    if bad == "another model":
+        assert (f"error: train.init: the weights in {init} (pipeline 'enhanced_pix2vox_cpu') do not fit this "
+                "pipeline's model: ") in err
+        assert "of another shape (e.g. fuser." in err and "start from a checkpoint of the same model" in err
+    else:
+        assert f"error: checkpoint {init} does not exist" in err
+    assert not data.exists() and not (tmp_path / "run").exists()

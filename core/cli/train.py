@@ -43,17 +43,20 @@ def _pipeline(args: argparse.Namespace):
 
 def _check_stages(spec) -> None:
     """Each stage built once on the meta device (no memory, no weights), so that one refusing its
-    parameters does so before a dataset is generated for the run, not minutes after."""
+    parameters, or a ``train.init`` checkpoint that does not fit the model, does so before a dataset
+    is generated for the run, not minutes after."""
     import torch
 
     from ..model.builder import build_loss, build_model, build_postproc
-    from ..run.checkpoint import without_pretrained
+    from ..run.checkpoint import fitting_weights, without_pretrained
 
     build_loss(spec)
     build_postproc(spec)
     try:
         with torch.device("meta"):
-            build_model(without_pretrained(spec))
+            model = build_model(without_pretrained(spec))
+        if spec.train.init is not None:
+            fitting_weights(spec.train.init, model, "train.init")
     except ReconError:
         raise
     except Exception:  # noqa: BLE001 - a stage that needs real tensors to build is built, and checked, for training

@@ -49,6 +49,9 @@ class TrainSpec(Strict):
     seed: Seed = 0
     max_steps_per_epoch: Optional[StrictInt] = Field(None, ge=1, description="cap on batches per epoch (quick runs)")
     sync_batchnorm: bool = Field(False, description="SyncBatchNorm across DDP processes (CUDA only)")
+    init: Optional[str] = Field(None, description="a recon checkpoint (e.g. RUN/checkpoints/best.pt) whose model "
+                                "weights start the run (fine-tuning): its model must be this pipeline's, weight for "
+                                "weight; the optimiser, schedule and epochs start afresh")
 
 
 class EvalSpec(Strict):

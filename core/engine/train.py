@@ -33,6 +33,7 @@ from ..evaluation.thresholds import ThresholdSweep, choose_threshold
 from ..model.builder import build_loss, build_model
 from ..run.checkpoint import (
     counts_from_zero,
+    fitting_weights,
     read_checkpoint,
     rng_state,
     save_checkpoint,
@@ -158,8 +159,11 @@ class Trainer:
         self.device = distributed.device_for(pick_device(t.device), self.dist)
         if state is None:
             seed_process(t.seed)
-        # A resumed model's weights come from the checkpoint, not from a pretrained file.
-        self.model = fast_layout(build_model(without_pretrained(spec) if state else spec).to(self.device), self.device)
+        # A resumed or fine-tuned model's weights come from a checkpoint, not from a pretrained file.
+        from_checkpoint = state is not None or t.init is not None
+        self.model = fast_layout(build_model(without_pretrained(spec) if from_checkpoint else spec).to(self.device),
+                                 self.device)
+        self.started_from = None if state is not None else self._load_init()
         self.loss_fn = build_loss(spec).to(self.device)
         distributed.seed_rank(t.seed, self.dist)
         trainable = [p for p in self.model.parameters() if p.requires_grad]
@@ -194,6 +198,18 @@ class Trainer:
         self.net = distributed.wrap(self.model, self.device, self.dist, t.sync_batchnorm)
         self._boundary = self._mark()
         self._consistent = True
+
+    def _load_init(self) -> Optional[str]:
+        """``train.init``'s weights put into the fresh model (before the weight average copies it),
+        and the line that says where they came from."""
+        if self.cfg.init is None:
+            return None
+        payload = fitting_weights(self.cfg.init, self.model, "train.init")
+        self.model.load_state_dict(payload["model"])
+        score = payload.get("val_iou")  # best.pt's; last.pt keeps it under "best"
+        return (f"weights from {self.cfg.init}: pipeline '{payload['pipeline'].get('name', '?')}'"
+                + (f", epoch {payload['epoch']}" if "epoch" in payload else "")
+                + (f", val IoU {score:.4f}" if isinstance(score, float) else ""))
 
     # Checkpoints ------------------------------------------------------------------------
 
@@ -283,6 +299,8 @@ class Trainer:
             self.writer, note = _optional_tensorboard(self.run)
             self.display.print(precision_note(t, self.device))
             self.display.print(note)
+            if self.started_from and self.epoch == 0:
+                self.display.print(self.started_from)
         stopped = "finished"
         try:
             while self.epoch < t.epochs:

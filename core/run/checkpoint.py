@@ -152,6 +152,25 @@ def without_pretrained(spec: PipelineSpec) -> PipelineSpec:
     return load_pipeline_dict(raw, origin=f"pipeline '{spec.name}'")
 
 
+def fitting_weights(path: str | Path, model: torch.nn.Module, what: str) -> dict[str, Any]:
+    """The checkpoint at ``path``, its weights checked name by name and shape by shape against
+    ``model``'s (which may live on the meta device: only shapes are compared), so that a misfit is
+    told before a dataset is made or an epoch is trained."""
+    payload = read_checkpoint(path)
+    theirs, ours = payload["model"], model.state_dict()
+    missing = [key for key in ours if key not in theirs]
+    unexpected = [key for key in theirs if key not in ours]
+    reshaped = [f"{key} {tuple(theirs[key].shape)} for {tuple(value.shape)}" for key, value in ours.items()
+                if key in theirs and tuple(theirs[key].shape) != tuple(value.shape)]
+    if missing or unexpected or reshaped:
+        made_by = payload["pipeline"].get("name", "?")
+        kinds = ((missing, "missing"), (unexpected, "unexpected"), (reshaped, "of another shape"))
+        problems = [f"{len(found)} {label} (e.g. {', '.join(found[:3])})" for found, label in kinds if found]
+        raise CheckpointError(f"{what}: the weights in {path} (pipeline '{made_by}') do not fit this pipeline's "
+                              f"model: {'; '.join(problems)}; start from a checkpoint of the same model")
+    return payload
+
+
 def update_checkpoint(path: str | Path, **fields: Any) -> None:
     """Add or replace entries of a checkpoint, atomically."""
     payload = read_checkpoint(path)
