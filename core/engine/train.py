@@ -299,7 +299,7 @@ class Trainer:
             self.writer, note = _optional_tensorboard(self.run)
             self.display.print(precision_note(t, self.device))
             self.display.print(note)
-            if self.started_from and self.epoch == 0:
+            if self.started_from:
                 self.display.print(self.started_from)
         stopped = "finished"
         try:
