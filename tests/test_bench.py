@@ -469,3 +469,34 @@ def test_error_shells_counts_wrong_voxels_by_their_distance_from_the_surface(tmp
     with pytest.raises(SystemExit) as done:
         runpy.run_path(script, run_name="__main__")
     assert done.value.code == 2 and "nothing" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("pipeline, sets", [("recon_lift_r2n2_cpu", RIG_TINY[:3]),
+                                            ("recon_lift_cpu", ["data.resolution=16", "data.samples=8",
+                                                                "data.image_size=32", "data.pose=yaw"])])
+def test_surface_tolerance_rebuilds_the_generators_shapes_and_scores_them_moved(pipeline, sets, capsys, monkeypatch):
+    import runpy
+
+    from recon.core.data.generator import Settings, generate_sample
+    from recon.core.data.voxelize import voxelize_exact
+
+    spec = load_pipeline(pipeline, sets).data
+    settings = Settings.of(spec)
+    posed_shape = runpy.run_path(str(ROOT / "bench" / "surface_tolerance.py"))["posed_shape"]
+    for index in range(3):  # the figures are of the dataset's own shapes, as the generator voxelises them
+        rebuilt = voxelize_exact(*posed_shape(settings, index), settings.resolution)
+        np.testing.assert_array_equal(rebuilt, generate_sample(settings, index).voxels)
+    code, out, _ = run_bench("surface_tolerance.py", monkeypatch, capsys, "--pipeline", pipeline,
+                             *[a for s in sets for a in ("--set", s)], "--split", "train")
+    rows = {row.split()[1]: [float(x) for x in row.split()[2:]] for row in out.splitlines() if row.startswith("IoU")}
+    assert code == 0 and set(rows) == {"shifted", "grown", "shrunk"}
+    for how, scores in rows.items():
+        assert len(scores) == 6 and 0 < scores[-1] < scores[0] < 1, how
+    for how in ("grown", "shrunk"):  # nested offsets: the farther, the lower
+        assert rows[how] == sorted(rows[how], reverse=True), how
+    pixels = float(out.splitlines()[-1].split("median ")[1].split()[0])
+    assert pixels == 2.0 if pipeline == "recon_lift_cpu" else 0 < pixels  # the five views: 32 px over 16 voxels
+    paper = ("--pipeline", pipeline, "--set", "data.voxelizer=paper")
+    for args, message in ((("--pipeline", "no_such_pipeline"), "no_such_pipeline"), (paper, "the 'exact' voxeliser")):
+        code, _, err = run_bench("surface_tolerance.py", monkeypatch, capsys, *args)
+        assert code == 2 and message in err, err

@@ -1,0 +1,104 @@
+"""How near the surface a prediction must be to reach an IoU: the true voxels of a pipeline's split against the
+voxels of the same shapes moved by a fraction of a voxel, and how many pixels of the views a voxel spans.
+
+    python bench/surface_tolerance.py --pipeline recon_lift_r2n2_cpu [--split test] [--set key=value ...]
+
+The samples are rebuilt from the pipeline's data settings (seed and index, as the generator draws them; no
+dataset on disk is read) and voxelised as the generator does (``exact``: a voxel is occupied when its centre is
+inside). For each distance d, in voxels:
+
+- shifted: the whole shape moved d along a random direction (its own per sample): half its surface moves
+  outwards and half inwards, and the shape stays the same;
+- grown / shrunk: the surface offset d outwards or inwards along the shape's signed distance (where a solid's
+  distance is a bound rather than exact, an offset by a little more than d).
+
+Each line is the mean IoU over the split, which is what a prediction whose every surface lies d from the true
+one would score. The last line gives the pixels a voxel spans at the object's centre in the rig's views (one
+voxel along each camera's x axis), which for the five orthographic views is image_size / resolution.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from recon.core import ReconError, load_pipeline
+from recon.core.contracts.geometry import voxel_centres
+from recon.core.data.generator import Settings, manifest_for
+from recon.core.data.points import surface_mesh
+from recon.core.data.pose import Pose, random_pose, rest_on_layer
+from recon.core.data.rigs import rig_cameras
+from recon.core.data.shapes import random_shape
+
+DISTANCES = (0.1, 0.25, 1 / 3, 0.5, 0.75, 1.0)  # voxels
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+def posed_shape(settings: Settings, index: int):
+    """Sample ``index``'s shape and pose, drawn from its stream as :func:`generate_sample` draws them."""
+    rng = np.random.default_rng([settings.seed, index])
+    shape = random_shape(settings.kind_of(index), rng)
+    vertices = surface_mesh(shape)[0]
+    pose = random_pose(rng, settings.pose, vertices)
+    if settings.pose != "any":
+        pose = rest_on_layer(pose, vertices, settings.resolution)
+    return shape, pose
+
+
+def voxel_pixels(settings: Settings, index: int, pose: Pose) -> list[float]:
+    cameras = rig_cameras(settings.rig, settings.views, settings.image_size, settings.seed, index)
+    if cameras is None:
+        return [settings.image_size / settings.resolution]
+    out = []
+    for camera in cameras.values():
+        ends = np.stack([pose.translation, pose.translation + camera.R[0] / settings.resolution])
+        pixels, _ = camera.project(ends)
+        out.append(float(np.linalg.norm(pixels[1] - pixels[0])))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pipeline", required=True, help="a pipeline name or file (its data settings are used)")
+    parser.add_argument("--split", default="test", choices=("train", "val", "test"))
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    args = parser.parse_args()
+    try:
+        spec = load_pipeline(args.pipeline, args.overrides).data
+    except ReconError as e:
+        parser.error(str(e))  # exits 2
+    settings = Settings.of(spec)
+    if settings.voxelizer != "exact":
+        parser.error(f"the pipeline voxelises with {settings.voxelizer!r}; this measures the 'exact' voxeliser")
+    resolution = settings.resolution
+    centres = voxel_centres(resolution)
+    ids = manifest_for(spec)["split"][args.split]
+    scores = {(how, d): [] for how in ("shifted", "grown", "shrunk") for d in DISTANCES}
+    pixels = []
+    for sid in ids:
+        index = int(sid)
+        shape, pose = posed_shape(settings, index)
+        distance = shape.sdf(pose.to_local(centres))
+        truth = distance <= 0
+        direction = np.random.default_rng([settings.seed, index, 7]).normal(size=3)
+        direction /= np.linalg.norm(direction)
+        for d in DISTANCES:
+            moved = Pose(pose.quaternion, pose.scale, pose.translation + d / resolution * direction)
+            scores[("shifted", d)].append(iou(truth, shape.sdf(moved.to_local(centres)) <= 0))
+            local = d / (resolution * pose.scale)
+            scores[("grown", d)].append(iou(truth, distance <= local))
+            scores[("shrunk", d)].append(iou(truth, distance <= -local))
+        pixels += voxel_pixels(settings, index, pose)
+    print(f"{args.pipeline}: {len(ids)} {args.split} samples at {resolution}^3, views of {settings.image_size} px")
+    print("distance (voxels)  " + "  ".join(f"{d:5.2f}" for d in DISTANCES))
+    for how in ("shifted", "grown", "shrunk"):
+        print(f"IoU {how:<14} " + "  ".join(f"{np.mean(scores[(how, d)]):5.3f}" for d in DISTANCES))
+    print(f"pixels a voxel spans: median {np.median(pixels):.2f} (from {min(pixels):.2f} to {max(pixels):.2f})")
+
+
+if __name__ == "__main__":
+    main()
