@@ -1,10 +1,11 @@
 """Cameras as data, and images and grids related through any of them (recon.core.contracts.cameras
 and .lifting): the five conventions views are five cameras with today's geometry exactly, a
 pinhole camera lands where hand computation says, and lifting through perspective cameras is the
-brute-force visual hull."""
+brute-force visual hull; and docs/cameras.md's recipes (a turntable, COLMAP) write the cameras they describe."""
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from pathlib import Path
@@ -381,3 +382,54 @@ def test_the_serve_page_takes_a_cameras_file_for_a_model_that_reads_them(lift_ch
     finally:
         server.shutdown()
         thread.join(TIMEOUT)
+
+
+def docs_python_block(heading: str) -> str:
+    """The first ```python block under ``heading`` in docs/cameras.md: the recipe a user copies."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "cameras.md").read_text()
+    return text.split(f"\n{heading}\n", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+
+
+def test_the_docs_turntable_recipe_writes_cameras_round_the_object(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    exec(docs_python_block("### From a turntable"), {})
+    cameras = {k: Camera.from_json(v, k) for k, v in json.loads((tmp_path / "cameras.json").read_text()).items()}
+    assert sorted(cameras) == [f"{i:02d}.png" for i in range(12)]
+    for i, camera in enumerate(cameras.values()):
+        azimuth, elevation = 2 * math.pi * i / 12, math.radians(20)
+        expected = 2.2 * np.array([math.cos(elevation) * math.cos(azimuth), math.cos(elevation) * math.sin(azimuth),
+                                   math.sin(elevation)])
+        np.testing.assert_allclose(camera.centre, expected, atol=1e-9)
+        pixels, _ = camera.project(np.zeros((1, 3)))
+        np.testing.assert_allclose(pixels, [[319.5, 319.5]], atol=1e-9)  # the object's centre at the image's
+
+
+def test_the_docs_colmap_recipe_gives_the_cameras_colmap_was_given(tmp_path, monkeypatch):
+    from scipy.spatial.transform import Rotation
+
+    # Three cameras in the unit cube, written as COLMAP writes them for a world 4x larger, moved to `offset`.
+    above = pinhole([0.3, 0.4, 2.0], 1.0, 1)  # its pose, under a camera of unequal focal lengths and sides
+    truth = {"a.jpg": pinhole([1.8, -0.6, 0.9], 300.0, 320), "b.jpg": pinhole([-0.7, 1.6, 1.1], 280.0, 320),
+             "c.jpg": Camera("pinhole", np.array([[310.0, 0, 150.25], [0, 305.0, 170.5], [0, 0, 1]]), above.R,
+                             above.t, 300, 340)}
+    scale, offset = 0.25, np.array([3.0, -1.0, 2.0])  # unit cube x' = scale (x - offset)
+    cameras_txt, images_txt = ["# Camera list"], ["# Image list", "#   POINTS2D[] as (X, Y, POINT3D_ID)"]
+    for n, (name, camera) in enumerate(truth.items(), start=1):
+        (fx, _, cx), (_, fy, cy) = camera.K[:2]
+        cameras_txt.append(f"{n} PINHOLE {camera.width} {camera.height} {fx} {fy} {cx + 0.5} {cy + 0.5}")
+        x, y, z, w = Rotation.from_matrix(camera.R).as_quat()
+        t = camera.t / scale - camera.R @ offset  # x_c / scale = R (x - offset) + t / scale in COLMAP's units
+        images_txt += [f"{n} {w} {x} {y} {z} {' '.join(map(str, t))} {n} {name}", "1.0 2.0 -1"]
+    corners = offset + (np.array(np.meshgrid(*[[-0.5, 0.5]] * 3)).reshape(3, -1).T / scale)
+    points = [f"{i} {' '.join(map(str, p))} 128 128 128 0.5" for i, p in enumerate(np.repeat(corners, 5, axis=0))]
+    for file, lines in (("cameras.txt", cameras_txt), ("images.txt", images_txt), ("points3D.txt", points)):
+        (tmp_path / file).write_text("\n".join(lines) + "\n")
+    monkeypatch.chdir(tmp_path)
+    exec(docs_python_block("### From COLMAP"), {})
+    written = json.loads((tmp_path / "cameras.json").read_text())
+    assert sorted(written) == sorted(truth)
+    inside = np.random.default_rng(0).uniform(-0.5, 0.5, (50, 3))
+    for name, camera in truth.items():
+        got = Camera.from_json(written[name], name)
+        for a, b in zip(got.project(inside), camera.project(inside)):
+            np.testing.assert_allclose(a, b, atol=1e-4)
