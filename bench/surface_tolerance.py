@@ -25,28 +25,15 @@ import numpy as np
 
 from recon.core import ReconError, load_pipeline
 from recon.core.contracts.geometry import voxel_centres
-from recon.core.data.generator import Settings, manifest_for
-from recon.core.data.points import surface_mesh
-from recon.core.data.pose import Pose, random_pose, rest_on_layer
+from recon.core.data.generator import Settings, manifest_for, posed_shape
+from recon.core.data.pose import Pose
 from recon.core.data.rigs import rig_cameras
-from recon.core.data.shapes import random_shape
 
 DISTANCES = (0.1, 0.25, 1 / 3, 0.5, 0.75, 1.0)  # voxels
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:
     return float((a & b).sum() / max((a | b).sum(), 1))
-
-
-def posed_shape(settings: Settings, index: int):
-    """Sample ``index``'s shape and pose, drawn from its stream as :func:`generate_sample` draws them."""
-    rng = np.random.default_rng([settings.seed, index])
-    shape = random_shape(settings.kind_of(index), rng)
-    vertices = surface_mesh(shape)[0]
-    pose = random_pose(rng, settings.pose, vertices)
-    if settings.pose != "any":
-        pose = rest_on_layer(pose, vertices, settings.resolution)
-    return shape, pose
 
 
 def voxel_pixels(settings: Settings, index: int, pose: Pose) -> list[float]:
@@ -81,7 +68,7 @@ def main() -> None:
     pixels = []
     for sid in ids:
         index = int(sid)
-        shape, pose = posed_shape(settings, index)
+        _, shape, _, pose = posed_shape(settings, index)
         distance = shape.sdf(pose.to_local(centres))
         truth = distance <= 0
         direction = np.random.default_rng([settings.seed, index, 7]).normal(size=3)

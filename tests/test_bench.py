@@ -475,17 +475,14 @@ def test_error_shells_counts_wrong_voxels_by_their_distance_from_the_surface(tmp
                                             ("recon_lift_cpu", ["data.resolution=16", "data.samples=8",
                                                                 "data.image_size=32", "data.pose=yaw"])])
 def test_surface_tolerance_rebuilds_the_generators_shapes_and_scores_them_moved(pipeline, sets, capsys, monkeypatch):
-    import runpy
-
-    from recon.core.data.generator import Settings, generate_sample
+    from recon.core.data.generator import Settings, generate_sample, posed_shape
     from recon.core.data.voxelize import voxelize_exact
 
-    spec = load_pipeline(pipeline, sets).data
-    settings = Settings.of(spec)
-    posed_shape = runpy.run_path(str(ROOT / "bench" / "surface_tolerance.py"))["posed_shape"]
+    settings = Settings.of(load_pipeline(pipeline, sets).data)
     for index in range(3):  # the figures are of the dataset's own shapes, as the generator voxelises them
-        rebuilt = voxelize_exact(*posed_shape(settings, index), settings.resolution)
-        np.testing.assert_array_equal(rebuilt, generate_sample(settings, index).voxels)
+        _, shape, _, pose = posed_shape(settings, index)
+        np.testing.assert_array_equal(voxelize_exact(shape, pose, settings.resolution),
+                                      generate_sample(settings, index).voxels)
     code, out, _ = run_bench("surface_tolerance.py", monkeypatch, capsys, "--pipeline", pipeline,
                              *[a for s in sets for a in ("--set", s)], "--split", "train")
     rows = {row.split()[1]: [float(x) for x in row.split()[2:]] for row in out.splitlines() if row.startswith("IoU")}

@@ -33,10 +33,11 @@ from ..config.data import DEFAULT_APPEARANCE, DataSpec, RigSpec
 from ..contracts.errors import DataError, PipelineError
 from . import layout
 from .points import sample_surface, surface_mesh
-from .pose import random_pose, rest_on_layer
+from .pose import Pose, random_pose, rest_on_layer
 from .render import render_camera, render_view, sample_look
 from .rigs import rig_cameras
 from .shapes import random_shape
+from .solids import Shape
 from .split import stratified_split
 from .voxelize import voxelize
 
@@ -95,15 +96,22 @@ def _rounded(x):
     return round(float(x), 6)
 
 
-def generate_sample(settings: Settings, index: int) -> layout.Sample:
-    """Sample ``index`` in memory."""
+def posed_shape(settings: Settings, index: int
+                ) -> tuple[np.random.Generator, Shape, tuple[np.ndarray, np.ndarray], Pose]:
+    """Sample ``index``'s first draws: its stream (to draw the rest from), shape, surface mesh and pose."""
     rng = np.random.default_rng([settings.seed, index])
-    kind = settings.kind_of(index)
-    shape = random_shape(kind, rng)
+    shape = random_shape(settings.kind_of(index), rng)
     mesh = surface_mesh(shape)
     pose = random_pose(rng, settings.pose, mesh[0])
     if settings.pose != "any":
         pose = rest_on_layer(pose, mesh[0], settings.resolution)
+    return rng, shape, mesh, pose
+
+
+def generate_sample(settings: Settings, index: int) -> layout.Sample:
+    """Sample ``index`` in memory."""
+    kind = settings.kind_of(index)
+    rng, shape, mesh, pose = posed_shape(settings, index)
     look, grounds = sample_look(rng, settings.appearance, settings.seed, index, len(settings.views),
                                 settings.image_size)
     images, masks = {}, {}
