@@ -28,12 +28,11 @@ from recon.core.contracts.geometry import voxel_centres
 from recon.core.data.generator import Settings, manifest_for, posed_shape
 from recon.core.data.pose import Pose
 from recon.core.data.rigs import rig_cameras
+from recon.core.data.voxelize import voxelize_exact
+from recon.core.evaluation.metrics import iou
 
 DISTANCES = (0.1, 0.25, 1 / 3, 0.5, 0.75, 1.0)  # voxels
-
-
-def iou(a: np.ndarray, b: np.ndarray) -> float:
-    return float((a & b).sum() / max((a | b).sum(), 1))
+DIRECTION_STREAM = 7  # each sample's shift direction: a stream apart from the generator's own draws
 
 
 def voxel_pixels(settings: Settings, index: int, pose: Pose) -> list[float]:
@@ -71,14 +70,14 @@ def main() -> None:
         _, shape, _, pose = posed_shape(settings, index)
         distance = shape.sdf(pose.to_local(centres))
         truth = distance <= 0
-        direction = np.random.default_rng([settings.seed, index, 7]).normal(size=3)
+        direction = np.random.default_rng([settings.seed, index, DIRECTION_STREAM]).normal(size=3)
         direction /= np.linalg.norm(direction)
         for d in DISTANCES:
             moved = Pose(pose.quaternion, pose.scale, pose.translation + d / resolution * direction)
-            scores[("shifted", d)].append(iou(truth, shape.sdf(moved.to_local(centres)) <= 0))
+            scores[("shifted", d)].append(iou(voxelize_exact(shape, moved, resolution), truth)[0])
             local = d / (resolution * pose.scale)
-            scores[("grown", d)].append(iou(truth, distance <= local))
-            scores[("shrunk", d)].append(iou(truth, distance <= -local))
+            scores[("grown", d)].append(iou(distance <= local, truth)[0])
+            scores[("shrunk", d)].append(iou(distance <= -local, truth)[0])
         pixels += voxel_pixels(settings, index, pose)
     print(f"{args.pipeline}: {len(ids)} {args.split} samples at {resolution}^3, views of {settings.image_size} px")
     print("distance (voxels)  " + "  ".join(f"{d:5.2f}" for d in DISTANCES))
